@@ -1,0 +1,1 @@
+"""Benchmarks of vcs-edge (run as ``python -m bench.NAME``)."""

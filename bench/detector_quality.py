@@ -1,0 +1,198 @@
+"""Detector quality on the synthetic generator: the figures of docs/detector.md.
+
+    python -m bench.detector_quality [--quick] [--preset NAME] [--set key=value ...]
+
+For each sample rate it builds collision-free runs with drift and runs with one collision in a
+steady, moving or reversing phase, then compares, at zero false alarms on the collision-free runs:
+
+* ``constant``: a per-joint constant threshold on |R| (the same filtered residue the detector
+  uses), tuned in-sample to the largest collision-free |R| of that joint;
+* ``basic``: the detector with Coll_bias0 (no adaptation request);
+* ``adaptive``: the detector with an adaptation request at 0.6 s and three learning cycles.
+
+A collision counts as detected if any joint trips within 0.5 s of its onset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from tests.synthetic import SyntheticRun, make_run
+from vcs_edge.detector import Detector, DetectorParams, preset
+
+WINDOW_S = 0.5
+WARMUP_S = 0.5
+PHASES = ("steady", "moving", "reversing")
+REQUEST_T = 0.6
+
+
+def _run_detector(run: SyntheticRun, params: DetectorParams, adaptive: bool):
+    det = Detector(run.measured.shape[1], params)
+    req = np.zeros(len(run.t), dtype=bool)
+    if adaptive:
+        req[int(np.searchsorted(run.t, REQUEST_T))] = True
+    return det.run_batch(run.t, run.measured, run.model, req, run.cycle_start)
+
+
+def _events(t: np.ndarray, trips: np.ndarray, rearm_s: float = 0.5) -> list[float]:
+    """Start times of trip events; a new event needs rearm_s without any trip."""
+    out: list[float] = []
+    last = -np.inf
+    for k in np.flatnonzero(trips):
+        if t[k] - last >= rearm_s:
+            out.append(float(t[k]))
+        last = t[k]
+    return out
+
+
+def _score(run: SyntheticRun, trips: np.ndarray, t_from: float) -> dict[str, Any]:
+    """False alarms outside collision windows and the detection delay of each collision."""
+    t = run.t
+    valid = t >= t_from
+    in_window = np.zeros(len(t), dtype=bool)
+    delays: list[float | None] = []
+    for c in run.collisions:
+        w = (t >= c.t0) & (t < c.t0 + WINDOW_S)
+        in_window |= (t >= c.t0 - 0.05) & (t < c.t0 + c.hold_s + 1.0)
+        hit = np.flatnonzero(trips & w)
+        delays.append(float(t[hit[0]] - c.t0) if len(hit) else None)
+    fa = _events(t, trips & valid & ~in_window)
+    return {"false_alarms": len(fa), "fa_times": fa[:5], "delays": delays}
+
+
+def _constant_thresholds(clean_runs: list[SyntheticRun], params: DetectorParams) -> np.ndarray:
+    thr = None
+    for run in clean_runs:
+        res = _run_detector(run, params, adaptive=False)
+        valid = run.t >= WARMUP_S
+        m = np.abs(res.residue[valid]).max(axis=0)
+        thr = m if thr is None else np.maximum(thr, m)
+    assert thr is not None
+    return thr * 1.0001
+
+
+def _job(args: tuple[str, float, int, str, float, DetectorParams]) -> dict[str, Any]:
+    kind, rate, seed, phase, peak, params = args
+    if kind == "clean":
+        run = make_run(rate_hz=rate, seed=seed, duration_s=40.0)
+    else:
+        main = seed % 3 + (seed // 3) % 3  # vary the main joint over 0..4
+        run = make_run(rate_hz=rate, seed=seed, duration_s=24.0,
+                       collisions=((phase, main, peak),))
+    out: dict[str, Any] = {"kind": kind, "rate": rate, "seed": seed, "phase": phase,
+                           "peak": peak}
+    for mode, adaptive in (("basic", False), ("adaptive", True)):
+        res = _run_detector(run, params, adaptive)
+        out[mode] = _score(run, res.collision.any(axis=1), WARMUP_S)
+        out[mode]["final_bias"] = res.coll_bias[-1].round(3).tolist()
+    out["abs_r"] = np.abs(_run_detector(run, params, False).residue).tolist() if kind else None
+    return out
+
+
+def evaluate(params: DetectorParams, rates: tuple[float, ...], seeds: int, peaks: tuple[float, ...],
+             workers: int = 2) -> dict[str, Any]:
+    jobs: list[tuple[str, float, int, str, float, DetectorParams]] = []
+    for rate in rates:
+        jobs += [("clean", rate, s, "", 0.0, params) for s in range(seeds)]
+        jobs += [("collision", rate, 100 + s, ph, pk, params)
+                 for s in range(seeds) for ph in PHASES for pk in peaks]
+    with ProcessPoolExecutor(workers) as pool:
+        results = list(pool.map(_job, jobs))
+    report: dict[str, Any] = {}
+    for rate in rates:
+        clean = [r for r in results if r["rate"] == rate and r["kind"] == "clean"]
+        coll = [r for r in results if r["rate"] == rate and r["kind"] == "collision"]
+        # constant baseline, tuned in-sample on the clean runs of this rate
+        thr = np.max([np.max(np.array(r["abs_r"])[int(WARMUP_S * rate):], axis=0)
+                      for r in clean], axis=0) * 1.0001
+        const_delays: dict[tuple[str, float], list[float | None]] = {}
+        for r in coll:
+            run = make_run(rate_hz=rate, seed=r["seed"], duration_s=24.0,
+                           collisions=((r["phase"], (r["seed"] % 3 + (r["seed"] // 3) % 3),
+                                        r["peak"]),))
+            trips = (np.array(r["abs_r"]) > thr).any(axis=1)
+            const_delays.setdefault((r["phase"], r["peak"]), []).extend(
+                _score(run, trips, WARMUP_S)["delays"])
+        rate_rep: dict[str, Any] = {}
+        for mode in ("basic", "adaptive"):
+            rate_rep[f"fa_{mode}_clean"] = sum(r[mode]["false_alarms"] for r in clean)
+            rate_rep[f"fa_{mode}_collision_runs"] = sum(r[mode]["false_alarms"] for r in coll)
+        table = {}
+        for ph in PHASES:
+            for pk in peaks:
+                row = {}
+                for mode in ("basic", "adaptive"):
+                    ds = [d for r in coll if r["phase"] == ph and r["peak"] == pk
+                          for d in r[mode]["delays"]]
+                    row[mode] = _summ(ds)
+                row["constant"] = _summ(const_delays[(ph, pk)])
+                table[f"{ph}@{pk}A"] = row
+        rate_rep["table"] = table
+        rate_rep["fa_examples"] = [(r["seed"], r["adaptive"]["fa_times"], r["basic"]["fa_times"])
+                                   for r in clean + coll
+                                   if r["adaptive"]["false_alarms"] or r["basic"]["false_alarms"]][:6]
+        report[f"{int(rate)}Hz"] = rate_rep
+    return report
+
+
+def _summ(delays: list[float | None]) -> dict[str, Any]:
+    hits = [d for d in delays if d is not None]
+    return {
+        "detected": f"{len(hits)}/{len(delays)}",
+        "median_ms": round(1000 * statistics.median(hits), 1) if hits else None,
+    }
+
+
+def _parse_set(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        out[key] = json.loads(value) if value[:1] in "[{" else float(value) if value.replace(
+            ".", "", 1).replace("-", "", 1).replace("e", "", 1).isdigit() or value == "inf" else value
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    params = preset(args.preset)
+    overrides = _parse_set(args.set)
+    for k, v in overrides.items():
+        if isinstance(getattr(params, k), int) and not isinstance(getattr(params, k), bool):
+            overrides[k] = int(v)
+        if isinstance(v, list):
+            overrides[k] = tuple(v)
+    params = replace(params, **overrides)
+    seeds = 2 if args.quick else args.seeds
+    rates = (1000.0,) if args.quick else (100.0, 1000.0)
+    peaks = (1.0,) if args.quick else (0.6, 1.2)
+    report = evaluate(params, rates, seeds, peaks)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for rate, rep in report.items():
+            print(f"== {rate}: FA basic clean={rep['fa_basic_clean']} coll={rep['fa_basic_collision_runs']}"
+                  f"  adaptive clean={rep['fa_adaptive_clean']} coll={rep['fa_adaptive_collision_runs']}")
+            for name, row in rep["table"].items():
+                print(f"  {name:16s} " + "  ".join(
+                    f"{m}: {v['detected']:>5s} {v['median_ms']!s:>6}ms" for m, v in row.items()))
+            if rep["fa_examples"]:
+                print("  FA examples (seed, adaptive, basic):", rep["fa_examples"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""Detector parameters, with units, defaults and the paper's reference for each.
+
+Every value is in physical units (s, Hz, A, A/s, A/s²), so results do not depend on the sample
+rate. Where the paper gives no value, the default is a choice of this project; ``docs/detector.md``
+records the data behind each one. ``PAPER_LITERAL`` is the literal reading of the paper, kept so
+that benchmarks can show what each deviation buys.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from enum import Enum
+from typing import Any
+
+from vcs_edge.errors import ConfigError
+
+PerJoint = float | tuple[float, ...]
+
+
+class BiasGuard(Enum):
+    """How the applied Coll_bias relates to the learned Coll_ident (see docs/detector.md, D6)."""
+
+    NONE = "none"
+    """Eq. 14 as written: after a new Coll_ident the bias approaches it from below over τa."""
+    COMMITTED_IDENT = "committed-ident"
+    """The applied bias never lies below the last committed Coll_ident (keeps S_coll > S_ident)."""
+
+
+@dataclass(frozen=True, slots=True)
+class DetectorParams:
+    # --- pre-processing (§3.2) -------------------------------------------------------------
+    filter_cutoff_hz: float = 15.0
+    """-3 dB bandwidth of the identical low-pass on I and I_DM (paper: 10–20 Hz)."""
+    filter_order: int = 2
+    """Number of first-order sections. ≥ 2 keeps derivative noise independent of the rate."""
+    residue_filtered: bool = True
+    """R = LPF(I) − LPF(I_DM) (True) or the raw I − I_DM (False). Eq. 1."""
+
+    # --- noise bounds on dp_I − dp_IDM (§3.2.1, Fig. 8) ------------------------------------
+    noise_tau_s: float = 2.0
+    """Time constant of the online estimate of the derivative-error statistics."""
+    noise_k: float = 4.0
+    """Th_max/Th_min = mean ± noise_k·σ."""
+    impulse_k: float = 12.0
+    """The much higher impulse bound = mean ± impulse_k·σ."""
+    noise_clip_k: float = 3.0
+    """Each update of σ sees at most noise_clip_k·σ, so a collision cannot inflate the band."""
+    noise_floor_aps: float = 0.5
+    """Lower limit of σ (A/s): quantised or noise-free inputs must not collapse the band."""
+    noise_steady_only: bool = False
+    """Learn the noise statistic in STEADY only, where e is sensor noise and not model error."""
+
+    # --- motion FSM (§3.2) -----------------------------------------------------------------
+    steady_didm_aps: float = 1.0
+    """STEADY needs |d I_DM/dt| ≤ this (A/s). The paper gives no value."""
+    steady_ddidm_aps2: float = 40.0
+    """... and |d² I_DM/dt²| ≤ this (A/s²)."""
+    moving_sync_ratio: float = 0.5
+    """Fig. 8b: same-sign derivatives count as MOVING only if |e| ≤ ratio·|dp_IDM|; inf = paper."""
+
+    # --- model error (§3.1) ----------------------------------------------------------------
+    ts_s: float = 0.2
+    """Eq. 8: sampling time of the steady-state estimate (paper: 0.2 s)."""
+    delta: float = 0.5
+    """Eq. 9: weight of est_err against err_us (paper: 0.5)."""
+    estimator_delay_s: float = 0.06
+    """The m̂err block sees R delayed by this, so a collision's fast rise stands out. 0 = paper."""
+    steady_window_s: float = 4.0
+    """Eq. 7 restarts after this long in one steady interval (seeded with its own value)."""
+
+    # --- thresholds (eqs. 3, 4, 17) ---------------------------------------------------------
+    coll_bias0_a: PerJoint = 1.0
+    """Coll_bias0 per joint (A): the sensitivity used until an adaptation is requested."""
+    coll_bias_floor_a: PerJoint = 0.15
+    """Floor of the applied Coll_bias (A): the smallest collision current meant to be detected."""
+    alpha: float = 1.05
+    """Eq. 17: S_coll = α·S (paper: slightly greater than one)."""
+
+    # --- learning and adaptation (§4, eqs. 12–16) ------------------------------------------
+    tau_a_s: float = 600.0
+    """Eq. 14: time constant of the slow adaptation (paper: a rise time of minutes)."""
+    learning_cycles: int = 3
+    """Learning lasts this many complete work cycles (paper: 3)."""
+    learning_time_s: float | None = None
+    """If set, learning lasts this long instead of a number of cycles."""
+    cycle_length_s: float | None = None
+    """If set, a cycle is this long; otherwise cycles are counted on the cycle-start marker."""
+    confirm_s: float = 0.5
+    """A new Coll_ident becomes final after this long without a trip; a trip rolls it back."""
+    bias_guard: BiasGuard = BiasGuard.COMMITTED_IDENT
+
+    # --- trips, warm-up, gaps --------------------------------------------------------------
+    freeze_hold_s: float = 0.3
+    """After a trip, the estimators of that joint stop learning until this long after its last
+    trip..."""
+    freeze_max_s: float = 1.0
+    """... but never longer than this after the episode's first trip (no joint locks up)."""
+    warmup_s: float = 0.5
+    """No collision test this long after start, a gap or a reset (Remark 2)."""
+    max_gap_s: float = 0.1
+    """A sample interval longer than this resets the signal chain and starts a new warm-up."""
+
+    # Free text for reports; not used by the algorithm.
+    preset: str = field(default="default", compare=False)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    def per_joint(self, n_joints: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Coll_bias0 and the bias floor as n-tuples."""
+        return (
+            _expand("coll_bias0_a", self.coll_bias0_a, n_joints),
+            _expand("coll_bias_floor_a", self.coll_bias_floor_a, n_joints),
+        )
+
+    def with_overrides(self, **changes: Any) -> DetectorParams:
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        """A plain, JSON-serialisable view (used for the config hash and reports)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, Enum):
+                value = value.value
+            elif isinstance(value, tuple):
+                value = list(value)
+            out[f.name] = value
+        return out
+
+
+def _expand(name: str, value: PerJoint, n_joints: int) -> tuple[float, ...]:
+    if isinstance(value, tuple):
+        if len(value) != n_joints:
+            raise ConfigError(
+                f"expected one value per joint ({n_joints}), got {len(value)}", key=name
+            )
+        return value
+    return (float(value),) * n_joints
+
+
+def _positive(params: DetectorParams, *names: str, allow_zero: bool = False) -> None:
+    for name in names:
+        value = getattr(params, name)
+        ok = value >= 0 if allow_zero else value > 0
+        if not (isinstance(value, (int, float)) and ok and not math.isnan(value)):
+            expected = "a number ≥ 0" if allow_zero else "a number > 0"
+            raise ConfigError(f"expected {expected}, got {value!r}", key=name)
+
+
+def _validate(p: DetectorParams) -> None:
+    _positive(p, "filter_cutoff_hz", "noise_tau_s", "noise_k", "impulse_k", "noise_clip_k")
+    _positive(p, "noise_floor_aps", "ts_s", "tau_a_s", "max_gap_s")
+    _positive(
+        p,
+        "steady_didm_aps",
+        "steady_ddidm_aps2",
+        "moving_sync_ratio",
+        "estimator_delay_s",
+        "confirm_s",
+        "freeze_hold_s",
+        "freeze_max_s",
+        "warmup_s",
+        allow_zero=True,
+    )
+    _positive(p, "steady_window_s")
+    if not isinstance(p.filter_order, int) or not 1 <= p.filter_order <= 4:
+        raise ConfigError(f"expected an integer 1..4, got {p.filter_order!r}", key="filter_order")
+    if not 0.0 <= p.delta <= 1.0:
+        raise ConfigError(f"expected a number in [0, 1], got {p.delta!r}", key="delta")
+    if not p.alpha >= 1.0:
+        raise ConfigError(f"expected a number ≥ 1, got {p.alpha!r}", key="alpha")
+    if p.impulse_k <= p.noise_k:
+        raise ConfigError(
+            f"expected impulse_k > noise_k ({p.noise_k}), got {p.impulse_k!r}", key="impulse_k"
+        )
+    if not isinstance(p.learning_cycles, int) or p.learning_cycles < 1:
+        raise ConfigError(
+            f"expected an integer ≥ 1, got {p.learning_cycles!r}", key="learning_cycles"
+        )
+    for name in ("learning_time_s", "cycle_length_s"):
+        value = getattr(p, name)
+        if value is not None and not (isinstance(value, (int, float)) and value > 0):
+            raise ConfigError(f"expected a number > 0 or null, got {value!r}", key=name)
+    if not isinstance(p.bias_guard, BiasGuard):
+        raise ConfigError(
+            f"expected one of {[g.value for g in BiasGuard]}, got {p.bias_guard!r}",
+            key="bias_guard",
+        )
+    for name in ("coll_bias0_a", "coll_bias_floor_a"):
+        value = getattr(p, name)
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
+                raise ConfigError(f"expected amperes ≥ 0, got {v!r}", key=name)
+    if p.filter_cutoff_hz > 200.0:
+        raise ConfigError(
+            f"expected a bandwidth ≤ 200 Hz (paper: 10–20 Hz), got {p.filter_cutoff_hz!r}",
+            key="filter_cutoff_hz",
+        )
+
+
+DEFAULT = DetectorParams()
+
+# The paper read literally: no estimator delay, eq. 7 never restarted, Fig. 8b's same-sign rule,
+# no bias floor, no confirmation window, no freeze after a trip, eq. 14 unguarded.
+PAPER_LITERAL = DetectorParams(
+    moving_sync_ratio=math.inf,
+    estimator_delay_s=0.0,
+    steady_window_s=math.inf,
+    coll_bias_floor_a=0.0,
+    confirm_s=0.0,
+    freeze_hold_s=0.0,
+    freeze_max_s=0.0,
+    bias_guard=BiasGuard.NONE,
+    preset="paper-literal",
+)
+
+PRESETS: dict[str, DetectorParams] = {"default": DEFAULT, "paper-literal": PAPER_LITERAL}
+
+
+def preset(name: str) -> DetectorParams:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ConfigError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}") from None
