@@ -1,0 +1,303 @@
+"""Codec: spec validation against the DBC, decoding, rejection reasons, filters, CiA 402."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import can
+import pytest
+from cantools.database.can import Database
+
+from vcs_edge.errors import ConfigError, FrameError
+from vcs_edge.frames import (
+    Codec,
+    CodecSpec,
+    FrameRejected,
+    Pairer,
+    PairingConfig,
+    RejectReason,
+    SignalRef,
+    default_spec,
+    load_database,
+)
+
+from .conftest import CIA_RATED_A, DEFAULT_DBC, cia402_spec, dbc_from_text
+
+
+def config_error(db: Database, spec: CodecSpec) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        Codec(db, spec)
+    return info.value
+
+
+# --- spec validation ---------------------------------------------------------------------
+
+
+def test_unknown_message_names_near_matches(db: Database) -> None:
+    spec = default_spec(6)
+    bad = dataclasses.replace(
+        spec, measured=(SignalRef("VCS_MeasCurent1", "I_J1"), *spec.measured[1:])
+    )
+    err = config_error(db, bad)
+    assert err.key == "measured[0].message"
+    assert "'VCS_MeasCurent1' is not in the DBC" in str(err)
+    assert "near matches: VCS_MeasCurrent1" in str(err)
+
+
+def test_unknown_signal_names_near_matches_and_where_it_lives(db: Database) -> None:
+    spec = default_spec(6)
+    typo = (*spec.feedforward[:2], SignalRef("VCS_FfCurrent1", "Iff_j3"), *spec.feedforward[3:])
+    err = config_error(db, dataclasses.replace(spec, feedforward=typo))
+    assert err.key == "feedforward[2].signal"
+    assert "VCS_FfCurrent1 has no signal 'Iff_j3'" in str(err)
+    assert "Iff_J3" in str(err)
+    wrong_frame = (*spec.measured[:4], SignalRef("VCS_MeasCurrent1", "I_J5"), spec.measured[5])
+    err = config_error(db, dataclasses.replace(spec, measured=wrong_frame))
+    assert "a signal of that name is in VCS_MeasCurrent2" in str(err)
+
+
+def test_signal_used_twice(db: Database) -> None:
+    spec = default_spec(2)
+    err = config_error(db, dataclasses.replace(spec, measured=(spec.measured[0],) * 2))
+    assert err.key == "measured[1]"
+    assert "already used by measured[0]" in str(err)
+
+
+def test_joint_counts_must_agree(db: Database) -> None:
+    spec = default_spec(3)
+    assert (
+        config_error(db, dataclasses.replace(spec, feedforward=spec.feedforward[:2])).key
+        == "feedforward"
+    )
+    assert config_error(db, CodecSpec((), ())).key == "measured"
+
+
+@pytest.mark.parametrize("scale", [0.0, math.inf, math.nan])
+def test_scale_must_be_finite_and_non_zero(db: Database, scale: float) -> None:
+    spec = default_spec(1)
+    bad = dataclasses.replace(spec, measured=(SignalRef("VCS_MeasCurrent1", "I_J1", scale),))
+    assert config_error(db, bad).key == "measured[0].scale"
+
+
+def test_every_message_needs_a_counter_when_counters_are_used(db: Database) -> None:
+    spec = default_spec(6)
+    err = config_error(db, dataclasses.replace(spec, cycle_counters=spec.cycle_counters[:-1]))
+    assert "missing for VCS_FfCurrent2" in str(err)
+
+
+def test_counter_on_a_message_outside_the_cycle(db: Database) -> None:
+    spec = default_spec(4)
+    extra = (*spec.cycle_counters, SignalRef("VCS_MeasCurrent3", "CycleCounter"))
+    assert "pairs nothing" in str(config_error(db, dataclasses.replace(spec, cycle_counters=extra)))
+
+
+def test_counter_must_be_unsigned_integer_without_scaling(db: Database) -> None:
+    spec = default_spec(1)
+    counters = (SignalRef("VCS_MeasCurrent1", "I_J2"), spec.cycle_counters[1])
+    err = config_error(db, dataclasses.replace(spec, cycle_counters=counters))
+    assert "must be unsigned with scale 1" in str(err)
+
+
+def test_counters_must_have_one_width(db: Database) -> None:
+    text = (
+        load_text()
+        .replace("BO_ 272 VCS_FfCurrent1: 8 RC", "BO_ 272 VCS_FfCurrent1: 8 RC")
+        .replace(
+            ' SG_ CycleCounter : 56|6@1+ (1,0) [0|63] "" VCS\n SG_ Armed',
+            ' SG_ CycleCounter : 56|5@1+ (1,0) [0|31] "" VCS\n SG_ Armed',
+        )
+    )
+    err = config_error(dbc_from_text(text), default_spec(4))
+    assert "cycle counters differ in width: 5 bits (VCS_FfCurrent1.CycleCounter), 6 bits" in str(
+        err
+    )
+
+
+def test_default_spec_joint_range() -> None:
+    with pytest.raises(ConfigError):
+        default_spec(13)
+    with pytest.raises(ConfigError):
+        default_spec(2, signs=(1, 2))
+
+
+def test_load_database_errors(tmp_path: Path) -> None:
+    base = tmp_path
+    with pytest.raises(ConfigError, match="not found"):
+        load_database(base / "missing.dbc")
+    broken = base / "broken.dbc"
+    broken.write_text('VERSION ""\nBO_ 1 M: 1 X\n SG_ A : 0|16@1+ (1,0) [0|1] "" X\n')
+    with pytest.raises(ConfigError) as info:
+        load_database(broken)
+    assert info.value.path == str(broken)
+
+
+def load_text() -> str:
+    return DEFAULT_DBC.read_text()
+
+
+# --- layout and filters ------------------------------------------------------------------
+
+
+def test_six_joint_layout_uses_two_plus_two_frames(codec6: Codec) -> None:
+    layout = codec6.layout
+    assert [s.frame_id for s in layout.slots] == [0x100, 0x101, 0x110, 0x111]
+    assert layout.slots[1].measured_joints == (4, 5)
+    assert layout.slots[2].has_armed and layout.slots[2].has_cycle_start
+    assert layout.counter_modulus == 64
+    assert layout.complete_mask == 0b1111
+
+
+def test_twelve_joints_fit_three_plus_three_frames(db: Database) -> None:
+    codec = Codec(db, default_spec(12))
+    assert [s.frame_id for s in codec.layout.slots] == [0x100, 0x101, 0x102, 0x110, 0x111, 0x112]
+
+
+def test_can_filters_pass_exactly_the_codec_frames(codec6: Codec) -> None:
+    assert codec6.can_filters == [
+        {"can_id": fid, "can_mask": 0x7FF, "extended": False}
+        for fid in (0x100, 0x101, 0x110, 0x111)
+    ]
+    with (
+        can.Bus(interface="virtual", channel="vcs-frames-test", receive_own_messages=False) as tx,
+        can.Bus(
+            interface="virtual", channel="vcs-frames-test", can_filters=codec6.can_filters
+        ) as rx,
+    ):
+        for fid, ext in [
+            (0x100, False),
+            (0x102, False),
+            (0x111, False),
+            (0x100, True),
+            (0x080, False),
+        ]:
+            tx.send(can.Message(arbitration_id=fid, is_extended_id=ext, data=bytes(8)))
+        got = []
+        while (m := rx.recv(timeout=0.05)) is not None:
+            got.append((m.arbitration_id, m.is_extended_id))
+    assert got == [(0x100, False), (0x111, False)]
+
+
+# --- decoding ----------------------------------------------------------------------------
+
+
+def test_decode_applies_scale_and_sign(db: Database) -> None:
+    spec = default_spec(2, signs=(1, -1))
+    codec = Codec(db, spec)
+    frames = codec.encode_cycle(
+        [1.25, -3.5], [0.5, 2.0], counter=9, armed=False, cycle_start=True, t=2.5
+    )
+    meas = codec.decode(frames[0])
+    ff = codec.decode(frames[1])
+    assert meas.measured == pytest.approx((1.25, -3.5))
+    assert meas.counter == 9 and meas.t == 2.5 and meas.armed is None
+    assert ff.feedforward == pytest.approx((0.5, 2.0))
+    assert ff.armed is False and ff.cycle_start is True
+    # The wire carries the drive's sign: joint 2 raw is +3.5 A / 0.005 = 700.
+    raw = db.get_message_by_name("VCS_MeasCurrent1").decode_simple(
+        bytes(frames[0].data), scaling=False
+    )
+    assert raw["I_J2"] == 700
+
+
+def reject(codec: Codec, msg: can.Message) -> RejectReason:
+    with pytest.raises(FrameRejected) as info:
+        codec.decode(msg)
+    assert isinstance(info.value, FrameError)
+    assert info.value.frame_id == msg.arbitration_id
+    return info.value.reason
+
+
+def test_rejections(codec6: Codec) -> None:
+    good = codec6.encode_cycle([0.0] * 6, [0.0] * 6)[0]
+    data = bytes(good.data)
+    std = {"is_extended_id": False}
+    assert (
+        reject(codec6, can.Message(arbitration_id=0x102, data=data, **std))
+        is RejectReason.UNKNOWN_ID
+    )
+    assert (
+        reject(codec6, can.Message(arbitration_id=0x100, data=data, is_extended_id=True))
+        is RejectReason.UNKNOWN_ID
+    )
+    assert (
+        reject(codec6, can.Message(arbitration_id=0x100, data=data[:7], **std))
+        is RejectReason.WRONG_DLC
+    )
+    remote = can.Message(arbitration_id=0x100, is_remote_frame=True, dlc=8, **std)
+    assert reject(codec6, remote) is RejectReason.NOT_DATA_FRAME
+    error = can.Message(arbitration_id=0x100, is_error_frame=True, data=data, **std)
+    assert reject(codec6, error) is RejectReason.NOT_DATA_FRAME
+    fd = can.Message(arbitration_id=0x100, is_fd=True, data=data, **std)
+    assert reject(codec6, fd) is RejectReason.NOT_DATA_FRAME
+
+
+def test_not_available_marker_is_out_of_range(db: Database, codec6: Codec) -> None:
+    message = db.get_message_by_name("VCS_MeasCurrent1")
+    values = {"I_J1": 0, "I_J2": -8192, "I_J3": 0, "I_J4": 0, "CycleCounter": 1}  # -8192 = n/a
+    data = message.encode(values, scaling=False, strict=False)
+    assert (
+        reject(codec6, can.Message(arbitration_id=0x100, is_extended_id=False, data=data))
+        is RejectReason.OUT_OF_RANGE
+    )
+    values["I_J2"] = -8191  # the most negative valid value
+    data = message.encode(values, scaling=False, strict=False)
+    part = codec6.decode(can.Message(arbitration_id=0x100, is_extended_id=False, data=data))
+    assert part.measured[1] == pytest.approx(-40.955)
+
+
+def test_encode_refuses_values_the_dbc_cannot_carry(codec6: Codec) -> None:
+    with pytest.raises(ValueError, match="VCS_MeasCurrent1"):
+        codec6.encode_cycle([41.0] + [0.0] * 5, [0.0] * 6)
+
+
+# --- CiA 402 -----------------------------------------------------------------------------
+
+
+def test_cia402_permille_scaling(cia_db: Database) -> None:
+    codec = Codec(cia_db, cia402_spec(signs=(1, -1, 1, 1, 1, 1)))
+    layout = codec.layout
+    assert layout.counter_modulus is None
+    assert len(layout.slots) == 13  # 6 TPDO1 + 6 RPDO2 + Controller_State
+    tpdo = cia_db.get_message_by_name("Drive1_TPDO1")
+    # 800 per mille of 12.5 A rated = 10 A
+    frame = can.Message(
+        arbitration_id=0x181,
+        is_extended_id=False,
+        data=tpdo.encode({"Statusword": 0x0027, "CurrentActual": 800}),
+    )
+    assert codec.decode(frame).measured == pytest.approx((10.0,))
+    frame2 = can.Message(
+        arbitration_id=0x182,
+        is_extended_id=False,
+        data=cia_db.get_message_by_name("Drive2_TPDO1").encode(
+            {"Statusword": 0x27, "CurrentActual": -1000}
+        ),
+    )
+    assert codec.decode(frame2).measured == pytest.approx((12.5,))  # sign flipped
+    rpdo = cia_db.get_message_by_name("Drive3_RPDO2")
+    frame3 = can.Message(
+        arbitration_id=0x303, is_extended_id=False, data=rpdo.encode({"TorqueOffset": 250})
+    )
+    assert codec.decode(frame3).feedforward == pytest.approx((2.0,))  # 250 per mille of 8 A
+
+
+def test_cia402_cycle_pairs_by_time_window(cia_db: Database) -> None:
+    codec = Codec(cia_db, cia402_spec())
+    measured = [r * 0.1 for r in CIA_RATED_A]
+    feedforward = [-r * 0.2 for r in CIA_RATED_A]
+    pairer = Pairer(codec.layout, PairingConfig(window_s=0.001))
+    samples = []
+    for k in range(3):
+        for i, frame in enumerate(
+            codec.encode_cycle(measured, feedforward, armed=True, cycle_start=k == 0)
+        ):
+            frame.timestamp = k * 0.002 + i * 60e-6  # 13 frames in ~0.8 ms after SYNC, 2 ms period
+            if (s := pairer.push(codec.decode(frame))) is not None:
+                samples.append(s)
+    assert len(samples) == 3
+    assert samples[0].measured == pytest.approx(measured, abs=CIA_RATED_A[0] / 1000)
+    assert samples[0].feedforward == pytest.approx(feedforward, abs=CIA_RATED_A[0] / 1000)
+    assert [s.cycle_start for s in samples] == [True, False, False]
+    assert all(s.armed and s.counter is None for s in samples)

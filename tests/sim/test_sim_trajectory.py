@@ -1,0 +1,94 @@
+"""Motion programs: time laws, joint and Cartesian moves, cyclic closure."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from vcs_edge.errors import ConfigError
+from vcs_edge.sim.arms import arm_spec
+from vcs_edge.sim.cell import build_controller_model
+from vcs_edge.sim.params import ModelError, Profile
+from vcs_edge.sim.trajectory import (
+    TOOL_DOWN,
+    Dwell,
+    JointMove,
+    Kinematics,
+    LinearMove,
+    Program,
+    TrajectoryError,
+    profile,
+    sample_program,
+)
+
+
+@pytest.fixture(scope="module")
+def kin() -> Kinematics:
+    arm = arm_spec("ns12")
+    model = build_controller_model(mujoco, arm, arm.payload, ModelError.perfect())
+    return Kinematics(mujoco, model, "tcp", arm.home)
+
+
+@pytest.mark.parametrize("kind", list(Profile))
+def test_time_laws_go_rest_to_rest_from_0_to_1(kind: Profile) -> None:
+    tau = np.linspace(0.0, 2.0, 2001)
+    s, sd, sdd = profile(kind, 2.0, tau)
+    assert s[0] == 0.0 and s[-1] == pytest.approx(1.0)
+    assert sd[0] == 0.0 and sd[-1] == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(np.gradient(s, tau)[5:-5], sd[5:-5], atol=2e-3)
+    if kind is Profile.TRAPEZOID:  # a constant-velocity cruise over the middle half
+        middle = (tau > 0.55) & (tau < 1.45)
+        np.testing.assert_allclose(sd[middle], sd[1000])
+        assert np.all(sdd[middle] == 0.0)
+
+
+def test_linear_move_keeps_the_tcp_on_the_line_and_derivatives_consistent(
+    kin: Kinematics,
+) -> None:
+    start, end = (0.85, 0.45, 0.75), (0.85, -0.45, 0.75)
+    program = Program("line", start, (LinearMove(end, 1.2), LinearMove(start, 1.2)))
+    rate = 500.0
+    table = sample_program(program, kin, rate)
+    assert table.n_samples == 1200
+    for row in range(0, 600, 47):
+        pos, rot = kin.tcp_pose(table.q[row])
+        assert abs(pos[0] - 0.85) < 1e-9 and abs(pos[2] - 0.75) < 1e-9
+        np.testing.assert_allclose(rot, TOOL_DOWN, atol=1e-9)
+    dt = 1.0 / rate
+    np.testing.assert_allclose(np.gradient(table.q, dt, axis=0)[2:598], table.qd[2:598], atol=4e-3)
+    # away from the acceleration steps of the trapezoid, q̈ is the derivative of q̇
+    smooth = np.r_[3:147, 153:447, 453:597]
+    np.testing.assert_allclose(
+        np.gradient(table.qd, dt, axis=0)[smooth], table.qdd[smooth], atol=4e-2
+    )
+
+
+def test_joint_moves_in_both_profiles_and_cartesian_targets(kin: Kinematics) -> None:
+    home = tuple(kin.seed)
+    other = (0.5, 0.3, 0.0, 0.2, 1.0, -0.4)
+    program = Program(
+        "joints",
+        home,
+        (
+            JointMove(other, 1.0, Profile.TRAPEZOID),
+            Dwell(0.2),
+            JointMove((1.0, 0.2, 0.9), 1.0, Profile.QUINTIC),  # to a TCP position
+            JointMove(home, 1.0, Profile.QUINTIC),
+        ),
+    )
+    table = sample_program(program, kin, 250.0)
+    np.testing.assert_allclose(table.q[250], other, atol=1e-12)
+    peak = np.abs(table.qd[:250, 0]).max()
+    assert np.sum(np.abs(table.qd[:250, 0]) > 0.999 * peak) > 50  # a trapezoid's plateau
+    np.testing.assert_allclose(kin.tcp_pose(table.q[550])[0], (1.0, 0.2, 0.9), atol=2e-3)
+
+
+def test_programs_must_close_and_stay_reachable(kin: Kinematics) -> None:
+    with pytest.raises(ConfigError, match="does not end at its start"):
+        sample_program(
+            Program("open", (0.85, 0.4, 0.75), (LinearMove((0.85, 0.0, 0.75), 1.0),)), kin, 250.0
+        )
+    with pytest.raises(TrajectoryError, match="IK does not converge"):
+        far = (3.0, 0.0, 0.75)
+        sample_program(Program("far", far, (Dwell(1.0),)), kin, 250.0)

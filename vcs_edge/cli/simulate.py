@@ -1,0 +1,173 @@
+"""``vcs-edge simulate``: run a simulator scenario and write the CSV that ``vcs-edge replay`` reads.
+
+MuJoCo is imported only when a run starts, so this module loads without the 'sim' extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from contextlib import ExitStack
+from typing import Any, TextIO
+
+from vcs_edge.errors import ConfigError
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "simulate",
+        help="run the MuJoCo robot simulator and write a CSV of currents",
+        description=(
+            "Run a scenario of the simulated 6-axis arm (measured and feedforward currents, "
+            "ground-truth contact) and write a CSV that 'vcs-edge replay' reads as is. "
+            "The same seed and arguments give byte-identical output."
+        ),
+    )
+    parser.add_argument("--scenario", default="paper-left-right-eos", help="preset name")
+    parser.add_argument("--list-scenarios", action="store_true", help="list the presets and exit")
+    parser.add_argument("--duration", type=float, help="seconds of robot time (default: preset)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (1000)")
+    parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (0)")
+    parser.add_argument("--out", default="-", help="CSV file (default: standard output)")
+    parser.add_argument("--arm", help="ns12 (default) or puma560")
+    parser.add_argument("--material", help="rigid, cardboard, polystyrene or foam")
+    parser.add_argument("--position", help="NR (near the base) or EOS (edge of the workspace)")
+    parser.add_argument(
+        "--payload-error", type=float, metavar="PCT", help="declared payload mass error, %%"
+    )
+    parser.add_argument(
+        "--no-collision", action="store_true", help="no obstacle nor force ramp: collision-free"
+    )
+    parser.add_argument(
+        "--ignore-stop",
+        action="store_true",
+        help="record stop requests but keep moving (so that every axis can detect)",
+    )
+    parser.add_argument(
+        "--force-ramp",
+        type=float,
+        metavar="N_PER_S",
+        help="a force ramp of this slope on the TCP instead of a box",
+    )
+    parser.add_argument("--stop-category", type=int, choices=(0, 1), help="stop category (0)")
+    parser.add_argument(
+        "--stop-at", type=float, metavar="T", help="request a stop at this robot time, s"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any scenario override (see --list-overrides); repeatable",
+    )
+    parser.add_argument("--list-overrides", action="store_true", help="list the override keys")
+    parser.add_argument("--realtime", action="store_true", help="pace the run to the wall clock")
+    parser.add_argument(
+        "--summary", action="store_true", help="print the ground truth as JSON on stderr"
+    )
+    parser.set_defaults(func=run)
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    from vcs_edge.sim.scenarios import OVERRIDES
+
+    values: dict[str, Any] = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not key:
+            raise ConfigError(f"--set expects KEY=VALUE, got {item!r}")
+        if key not in OVERRIDES:
+            raise ConfigError(f"unknown override {key!r} (see --list-overrides)")
+        values[key] = value.strip()
+    flags = {
+        "arm": args.arm,
+        "material": args.material,
+        "position": args.position,
+        "payload_error_pct": args.payload_error,
+        "stop_category": args.stop_category,
+    }
+    values.update({k: v for k, v in flags.items() if v is not None})
+    if args.no_collision:
+        values["collision"] = False
+    if args.ignore_stop:
+        values["ignore_stop"] = True
+    if args.force_ramp is not None:
+        values["force_ramp"] = True
+        values["force_ramp_rate"] = args.force_ramp
+    return values
+
+
+def _list_scenarios(out: TextIO) -> None:
+    from vcs_edge.sim.scenarios import Fixture, default_duration, list_scenarios, planned_contact
+
+    out.write(f"{'scenario':30s} {'cycle':>6s} {'contact':>8s} {'default':>8s}  description\n")
+    for sc in list_scenarios():
+        contact = planned_contact(sc.name)
+        hits = contact is not None and sc.fixture is not Fixture.NONE
+        when = f"{contact:7.2f}s" if hits else "   none"
+        cycle = default_duration(sc.name) / sc.cycles
+        out.write(
+            f"{sc.name:30s} {cycle:5.1f}s {when:>8s} {default_duration(sc.name):7.0f}s  "
+            f"{sc.description}\n"
+        )
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.list_scenarios:
+        _list_scenarios(sys.stdout)
+        return 0
+    if args.list_overrides:
+        from vcs_edge.sim.scenarios import OVERRIDES
+
+        for key, (text, _) in sorted(OVERRIDES.items()):
+            print(f"{key:24s} {text}")
+        return 0
+
+    from vcs_edge.sim.csvout import write_csv
+    from vcs_edge.sim.params import Pacing
+    from vcs_edge.sim.scenarios import default_duration
+    from vcs_edge.sim.simulation import Simulation
+
+    duration = args.duration if args.duration is not None else default_duration(args.scenario)
+    if not duration > 0:
+        raise ConfigError(f"--duration must be positive, got {duration}")
+    sim = Simulation.from_scenario(
+        args.scenario,
+        seed=args.seed,
+        rate_hz=args.rate,
+        pacing=Pacing.REALTIME if args.realtime else Pacing.FAST,
+        **_overrides(args),
+    )
+    n_samples = round(duration * sim.rate_hz)
+    stop_at = args.stop_at
+
+    def samples() -> Any:
+        for _ in range(n_samples):
+            if stop_at is not None and sim.t >= stop_at - 1e-9:
+                sim.request_stop("--stop-at")
+            yield sim.step()
+
+    with ExitStack() as stack:
+        out: TextIO = sys.stdout
+        if args.out != "-":
+            out = stack.enter_context(open(args.out, "w", encoding="ascii", newline="\n"))
+        write_csv(samples(), out, sim.n_joints)
+    if args.summary:
+        result = sim.result
+        print(
+            json.dumps(
+                {
+                    "scenario": args.scenario,
+                    "samples": result.samples,
+                    "first_contact_t": result.first_contact_t,
+                    "stop_t": result.stop_t,
+                    "detection_time": result.detection_time,
+                    "peak_force": round(result.peak_force, 2),
+                    "force_at_stop": result.force_at_stop,
+                }
+            ),
+            file=sys.stderr,
+        )
+    return 0

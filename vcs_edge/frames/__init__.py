@@ -1,0 +1,66 @@
+"""CAN frame layer: DBC-driven decode of current frames, cycle pairing, and the daemon protocol.
+
+* :mod:`~vcs_edge.frames.spec` – which DBC signal is which joint value (:class:`CodecSpec`).
+* :mod:`~vcs_edge.frames.codec` – :class:`Codec`: ``can.Message`` -> :class:`FramePart`.
+* :mod:`~vcs_edge.frames.pairing` – :class:`Pairer`: frame parts -> one :class:`Sample` per cycle.
+* :mod:`~vcs_edge.frames.protocol` – stop, status, counters and command frames, E2E protected.
+* :mod:`~vcs_edge.frames.e2e` – CRC-8/SAE-J1850 and the counter rule.
+* :mod:`~vcs_edge.frames.busload` – worst-case frame lengths and bus load.
+
+Layouts are never written by hand here: they come from the DBC (``configs/vcs_edge.dbc``).
+"""
+
+from vcs_edge.frames.busload import bus_load, frame_bits
+from vcs_edge.frames.codec import Codec, CycleLayout, FramePart, Slot, can_filters_for
+from vcs_edge.frames.e2e import crc8_sae_j1850, e2e_crc
+from vcs_edge.frames.pairing import Pairer, PairingConfig, PairingStats, Sample
+from vcs_edge.frames.protocol import (
+    Command,
+    CommandCode,
+    CommandResult,
+    CommandValidator,
+    DaemonState,
+    Protocol,
+    ProtocolNames,
+    SensitivityState,
+    Status,
+    StatusCounters,
+    StopFrame,
+    StopReason,
+)
+from vcs_edge.frames.rejects import FrameRejected, RejectReason
+from vcs_edge.frames.spec import CodecSpec, SignalRef, default_spec, load_database
+
+__all__ = [
+    "Codec",
+    "CodecSpec",
+    "Command",
+    "CommandCode",
+    "CommandResult",
+    "CommandValidator",
+    "CycleLayout",
+    "DaemonState",
+    "FramePart",
+    "FrameRejected",
+    "Pairer",
+    "PairingConfig",
+    "PairingStats",
+    "Protocol",
+    "ProtocolNames",
+    "RejectReason",
+    "Sample",
+    "SensitivityState",
+    "SignalRef",
+    "Slot",
+    "Status",
+    "StatusCounters",
+    "StopFrame",
+    "StopReason",
+    "bus_load",
+    "can_filters_for",
+    "crc8_sae_j1850",
+    "default_spec",
+    "e2e_crc",
+    "frame_bits",
+    "load_database",
+]

@@ -1,0 +1,316 @@
+"""Assemble one sample per control cycle from the decoded frames (pure logic, no I/O, no clock).
+
+A cycle is complete when every slot of the :class:`~vcs_edge.frames.codec.CycleLayout` has
+arrived; only complete cycles become a :class:`Sample`, so a sample never lacks a joint. Time is
+taken from the frame timestamps only.
+
+**Counter mode** (the protocol has a cycle counter, modulus M): frames are grouped by counter.
+
+* Counters are compared relative to ``ref``, the counter of the newest *closed* cycle (emitted or
+  dropped): ``d = (c - ref) mod M``. ``d`` in 1..M/2 is an open or new cycle; anything else is a
+  frame for a closed cycle and is counted ``late`` and ignored. The first frame (at start and
+  after a resync) sets ``ref`` to its counter - 1: frames of earlier cycles are late.
+* At most ``max_open`` cycles are assembled at once (frames of cycle k+1 may overtake the last
+  frame of cycle k). Opening one more drops the oldest as incomplete.
+* An open cycle whose first frame is more than ``max_age_s`` older than the newest frame is
+  dropped as incomplete.
+* When a cycle completes it is emitted and every older open cycle is dropped as incomplete:
+  samples leave in counter order, never out of order.
+* Counter values skipped between two closed cycles (no frame at all) are counted ``missed``.
+* A second frame for a slot of an open cycle is counted ``duplicate`` and ignored (first wins).
+* A frame for a cycle older than the newest open one is counted ``reordered`` (still used).
+* A silence of more than ``resync_gap_s`` between frames forgets the counter history (open
+  cycles dropped as incomplete): a restarted sender may start at any counter. Keep
+  ``resync_gap_s`` below (M/2) control periods, so that a gap cannot alias.
+
+**Time-window mode** (no counter): a cycle starts with a frame that fits no open cycle and
+takes the frames arriving within ``window_s`` of its first frame. A frame after the window
+closes the open cycle (incomplete unless complete) and starts the next one. A repeated slot
+within the window is a ``duplicate``; a frame within the window of the last emitted cycle is
+``late``. Whole cycles lost cannot be seen without a period, so ``missed`` stays 0 there; the
+daemon watches the time between samples. Choose ``burst < window_s < period - burst``.
+
+Dropped and missed cycles both count towards ``consecutive_incomplete``, which a sample resets;
+``Sample.gap`` says how many cycles were lost just before it. The daemon decides when a run is
+a fault (:attr:`Pairer.fault` uses ``fault_after``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from vcs_edge.errors import ConfigError
+from vcs_edge.frames.codec import CycleLayout, FramePart
+
+
+@dataclass(frozen=True, slots=True)
+class PairingConfig:
+    """Pairing parameters; the defaults suit a 1 kHz control cycle."""
+
+    window_s: float = 0.0005
+    max_open: int = 2
+    max_age_s: float = 0.005
+    resync_gap_s: float = 0.02
+    fault_after: int = 5
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One control cycle: ``t`` (s) is the timestamp of the frame that completed it; currents in
+    amperes, indexed by joint. ``counter`` is the protocol's cycle counter (``None`` in
+    time-window mode). ``gap``: cycles dropped or missed right before this one."""
+
+    t: float
+    counter: int | None
+    measured: tuple[float, ...]
+    feedforward: tuple[float, ...]
+    armed: bool
+    cycle_start: bool
+    gap: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class PairingStats:
+    """Counts since construction; ``consecutive_incomplete`` is the current run."""
+
+    samples: int
+    incomplete: int
+    missed: int
+    duplicate: int
+    late: int
+    reordered: int
+    resyncs: int
+    consecutive_incomplete: int
+
+
+class _Open:
+    __slots__ = ("counter", "mask", "parts", "t_first")
+
+    def __init__(self, counter: int | None, t_first: float, n_slots: int) -> None:
+        self.counter = counter
+        self.t_first = t_first
+        self.mask = 0
+        self.parts: list[FramePart | None] = [None] * n_slots
+
+
+class Pairer:
+    """Feed every decoded :class:`FramePart` to :meth:`push`; it returns a :class:`Sample` when
+    a cycle completes, else ``None``."""
+
+    def __init__(self, layout: CycleLayout, config: PairingConfig | None = None) -> None:
+        config = config or PairingConfig()
+        _check_config(config)
+        self.layout = layout
+        self.config = config
+        self._modulus = layout.counter_modulus
+        self._n_slots = len(layout.slots)
+        self._full = layout.complete_mask
+        self._meas_idx = tuple(s.measured_joints for s in layout.slots)
+        self._ff_idx = tuple(s.feedforward_joints for s in layout.slots)
+        self._armed_slot = next((s.index for s in layout.slots if s.has_armed), None)
+        self._start_slot = next((s.index for s in layout.slots if s.has_cycle_start), None)
+        self._open: list[_Open] = []  # counter mode: oldest first
+        self._ref: int | None = None  # counter of the newest closed cycle
+        self._last_t: float | None = None
+        self._last_emitted_t: float | None = None  # time-window mode: first frame of last sample
+        self._samples = 0
+        self._incomplete = 0
+        self._missed = 0
+        self._duplicate = 0
+        self._late = 0
+        self._reordered = 0
+        self._resyncs = 0
+        self._run = 0
+        self._gap = 0  # cycles lost since the last sample (becomes Sample.gap)
+
+    # --- public ----------------------------------------------------------------------------
+
+    @property
+    def consecutive_incomplete(self) -> int:
+        return self._run
+
+    @property
+    def fault(self) -> bool:
+        """``consecutive_incomplete >= fault_after``."""
+        return self._run >= self.config.fault_after
+
+    def stats(self) -> PairingStats:
+        return PairingStats(
+            samples=self._samples,
+            incomplete=self._incomplete,
+            missed=self._missed,
+            duplicate=self._duplicate,
+            late=self._late,
+            reordered=self._reordered,
+            resyncs=self._resyncs,
+            consecutive_incomplete=self._run,
+        )
+
+    def flush(self) -> None:
+        """Drop every open cycle as incomplete and forget the counter history (call on input
+        loss, e.g. a receive timeout, before frames resume)."""
+        for _ in self._open:
+            self._lose(1, dropped=True)
+        self._open.clear()
+        self._ref = None
+        self._last_t = None
+        self._last_emitted_t = None
+
+    def push(self, part: FramePart) -> Sample | None:
+        if self._modulus is None:
+            return self._push_window(part)
+        return self._push_counter(part, self._modulus)
+
+    # --- counter mode ----------------------------------------------------------------------
+
+    def _push_counter(self, part: FramePart, modulus: int) -> Sample | None:
+        t = part.t
+        c = part.counter
+        assert c is not None, "layout has a cycle counter but the frame carries none"
+        cfg = self.config
+        if self._last_t is not None and t - self._last_t > cfg.resync_gap_s:
+            self._resyncs += 1
+            self.flush()
+        self._last_t = t
+        half = modulus // 2
+        if self._ref is None:
+            self._ref = (c - 1) % modulus  # a virtual closed cycle just before the first frame
+        opened = self._open
+        while opened and t - opened[0].t_first > cfg.max_age_s:
+            oldest = opened[0].counter
+            assert oldest is not None
+            self._close_through(oldest, modulus)
+        ref = self._ref
+        d = (c - ref) % modulus
+        if d == 0 or d > half:
+            self._late += 1
+            return None
+        cycle = None
+        for position, candidate in enumerate(opened):
+            if candidate.counter == c:
+                cycle = candidate
+                if position != len(opened) - 1:
+                    self._reordered += 1
+                break
+        if cycle is None:
+            cycle = _Open(c, t, self._n_slots)
+            position = len(opened)
+            while position and (opened[position - 1].counter - ref) % modulus > d:  # type: ignore[operator]
+                position -= 1
+            if position != len(opened):
+                self._reordered += 1
+            opened.insert(position, cycle)
+            while len(opened) > cfg.max_open:
+                oldest = opened[0].counter
+                assert oldest is not None
+                self._close_through(oldest, modulus)
+            if cycle not in opened:  # it was the oldest and has just been dropped
+                return None
+        bit = 1 << part.slot
+        if cycle.mask & bit:
+            self._duplicate += 1
+            return None
+        cycle.mask |= bit
+        cycle.parts[part.slot] = part
+        if cycle.mask != self._full:
+            return None
+        self._close_through(c, modulus, emit=cycle)
+        return self._sample(cycle, t, c)
+
+    def _close_through(self, c: int, modulus: int, emit: _Open | None = None) -> None:
+        """Close every cycle up to and including ``c``: open ones are dropped (except ``emit``),
+        counter values with no frame are missed. Then ``ref = c``."""
+        ref = self._ref
+        assert ref is not None
+        d = (c - ref) % modulus
+        older = [o for o in self._open if (o.counter - ref) % modulus < d]  # type: ignore[operator]
+        target = [o for o in self._open if o.counter == c]
+        for _ in older:
+            self._lose(1, dropped=True)
+        if emit is None:
+            for _ in target:
+                self._lose(1, dropped=True)
+        missed = d - 1 - len(older)
+        if missed > 0:
+            self._lose(missed, dropped=False)
+        gone = {id(o) for o in older} | {id(o) for o in target}
+        self._open[:] = [o for o in self._open if id(o) not in gone]  # in place: callers hold it
+        self._ref = c
+
+    # --- time-window mode ------------------------------------------------------------------
+
+    def _push_window(self, part: FramePart) -> Sample | None:
+        t = part.t
+        window = self.config.window_s
+        bit = 1 << part.slot
+        if self._open:
+            cycle = self._open[0]
+            if abs(t - cycle.t_first) <= window:
+                if cycle.mask & bit:
+                    self._duplicate += 1
+                    return None
+                return self._add_window(cycle, part, bit)
+            self._open.clear()
+            self._lose(1, dropped=True)
+        elif self._last_emitted_t is not None and abs(t - self._last_emitted_t) <= window:
+            self._late += 1
+            return None
+        cycle = _Open(None, t, self._n_slots)
+        self._open.append(cycle)
+        return self._add_window(cycle, part, bit)
+
+    def _add_window(self, cycle: _Open, part: FramePart, bit: int) -> Sample | None:
+        cycle.mask |= bit
+        cycle.parts[part.slot] = part
+        if cycle.mask != self._full:
+            return None
+        self._open.clear()
+        self._last_emitted_t = cycle.t_first
+        return self._sample(cycle, part.t, None)
+
+    # --- shared ----------------------------------------------------------------------------
+
+    def _lose(self, n: int, *, dropped: bool) -> None:
+        if dropped:
+            self._incomplete += n
+        else:
+            self._missed += n
+        self._run += n
+        self._gap += n
+
+    def _sample(self, cycle: _Open, t: float, counter: int | None) -> Sample:
+        n = self.layout.n_joints
+        measured = [math.nan] * n
+        feedforward = [math.nan] * n
+        parts = cycle.parts
+        for slot, part in enumerate(parts):
+            assert part is not None
+            for j, v in zip(self._meas_idx[slot], part.measured, strict=True):
+                measured[j] = v
+            for j, v in zip(self._ff_idx[slot], part.feedforward, strict=True):
+                feedforward[j] = v
+        armed = True
+        if self._armed_slot is not None:
+            armed = bool(parts[self._armed_slot].armed)  # type: ignore[union-attr]
+        cycle_start = False
+        if self._start_slot is not None:
+            cycle_start = bool(parts[self._start_slot].cycle_start)  # type: ignore[union-attr]
+        gap = self._gap
+        self._gap = 0
+        self._run = 0
+        self._samples += 1
+        return Sample(t, counter, tuple(measured), tuple(feedforward), armed, cycle_start, gap)
+
+
+def _check_config(config: PairingConfig) -> None:
+    checks = (
+        ("window_s", config.window_s > 0 and math.isfinite(config.window_s)),
+        ("max_open", config.max_open >= 1),
+        ("max_age_s", config.max_age_s > 0),
+        ("resync_gap_s", config.resync_gap_s > 0),
+        ("fault_after", config.fault_after >= 1),
+    )
+    for key, ok in checks:
+        if not ok:
+            raise ConfigError(f"invalid value {getattr(config, key)!r}", key=f"pairing.{key}")
