@@ -20,7 +20,6 @@ import json
 import statistics
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -152,12 +151,10 @@ def _summ(delays: list[float | None]) -> dict[str, Any]:
 
 
 def _parse_set(items: list[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        out[key] = json.loads(value) if value[:1] in "[{" else float(value) if value.replace(
-            ".", "", 1).replace("-", "", 1).replace("e", "", 1).isdigit() or value == "inf" else value
-    return out
+    """KEY=VALUE pairs; VALUE is read as YAML (numbers, lists, true/false, strings)."""
+    import yaml
+
+    return {key: yaml.safe_load(value) for key, _, value in (i.partition("=") for i in items)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -168,14 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    params = preset(args.preset)
-    overrides = _parse_set(args.set)
-    for k, v in overrides.items():
-        if isinstance(getattr(params, k), int) and not isinstance(getattr(params, k), bool):
-            overrides[k] = int(v)
-        if isinstance(v, list):
-            overrides[k] = tuple(v)
-    params = replace(params, **overrides)
+    params = preset(args.preset).updated(_parse_set(args.set))
     seeds = 2 if args.quick else args.seeds
     rates = (1000.0,) if args.quick else (100.0, 1000.0)
     peaks = (1.0,) if args.quick else (0.6, 1.2)

@@ -225,6 +225,17 @@ class Detector:
             sample.t, sample.measured, sample.model, sample.adapt_request, sample.cycle_start
         )
 
+    def step_values(
+        self,
+        t: float,
+        measured: Sequence[float],
+        model: Sequence[float],
+        adapt_request: bool = False,
+        cycle_start: bool = False,
+    ) -> Decision:
+        """:meth:`step` without building a :class:`Sample` (the replay and daemon hot path)."""
+        return self._step(t, measured, model, adapt_request, cycle_start)
+
     def restart(self) -> None:
         """Restart the signal chain at the next sample (e.g. on arming); keeps what is learned."""
         self._t_last = None

@@ -117,6 +117,26 @@ class DetectorParams:
     def with_overrides(self, **changes: Any) -> DetectorParams:
         return replace(self, **changes)
 
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls) if f.name != "preset")
+
+    def updated(self, mapping: dict[str, Any]) -> DetectorParams:
+        """These parameters with the values of a plain mapping (from YAML, JSON or flags).
+
+        Unknown keys and values of the wrong type raise :class:`ConfigError` with ``key`` set,
+        so that callers can add the file and line.
+        """
+        known = {f.name: f for f in fields(self)}
+        changes: dict[str, Any] = {}
+        for key, value in mapping.items():
+            if key not in known or key == "preset":
+                close = [k for k in known if k != "preset" and (key in k or k in key)]
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                raise ConfigError(f"unknown detector parameter{hint}", key=key)
+            changes[key] = _coerce(key, getattr(self, key), value)
+        return replace(self, **changes)
+
     def as_dict(self) -> dict[str, Any]:
         """A plain, JSON-serialisable view (used for the config hash and reports)."""
         out: dict[str, Any] = {}
@@ -128,6 +148,41 @@ class DetectorParams:
                 value = list(value)
             out[f.name] = value
         return out
+
+
+def _coerce(key: str, current: Any, value: Any) -> Any:
+    """Turn a YAML/JSON value into the type of the parameter it sets."""
+    if isinstance(current, BiasGuard):
+        try:
+            return BiasGuard(value)
+        except ValueError:
+            raise ConfigError(
+                f"expected one of {[g.value for g in BiasGuard]}, got {value!r}", key=key
+            ) from None
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"expected true or false, got {value!r}", key=key)
+        return value
+    if key in ("coll_bias0_a", "coll_bias_floor_a"):
+        if isinstance(value, (list, tuple)):
+            if not all(_is_number(v) for v in value):
+                raise ConfigError(f"expected a list of amperes, got {value!r}", key=key)
+            return tuple(float(v) for v in value)
+    if key in ("learning_time_s", "cycle_length_s") and value is None:
+        return None
+    if key in ("filter_order", "learning_cycles"):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"expected an integer, got {value!r}", key=key)
+        return value
+    if isinstance(value, str) and value.strip().lower() in ("inf", ".inf", "infinity"):
+        return math.inf
+    if not _is_number(value):
+        raise ConfigError(f"expected a number, got {value!r}", key=key)
+    return float(value)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _expand(name: str, value: PerJoint, n_joints: int) -> tuple[float, ...]:

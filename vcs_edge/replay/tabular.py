@@ -1,0 +1,289 @@
+"""Replay of a tabular CSV log (time, measured and model currents per joint) through the detector.
+
+The column layout is the one ``vcs-edge simulate`` writes (``t``, ``i_1..i_n``, ``idm_1..idm_n``,
+``cycle_start``) unless the caller names other columns. Rows are numbered as lines of the file
+(the header is row 1), so an error message points at the line a user opens in an editor.
+
+A cell that is empty, ``nan`` or ``inf`` is not an error: the detector rejects that sample and it
+is counted. A cell that is not a number, a missing column or a time that does not increase is an
+:class:`~vcs_edge.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+
+from vcs_edge.detector import Decision, Detector
+from vcs_edge.detector.events import EventMerger
+from vcs_edge.errors import InputError
+
+_MISSING = ("", "nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "-infinity")
+
+
+@dataclass(frozen=True)
+class Columns:
+    """Which columns to read, and the per-joint factor that turns each into amperes."""
+
+    time: str = "t"
+    measured: tuple[str, ...] | None = None
+    model: tuple[str, ...] | None = None
+    measured_scale: tuple[float, ...] = (1.0,)
+    model_scale: tuple[float, ...] = (1.0,)
+    cycle: str | None = None
+    """None: use ``cycle_start`` if the file has it."""
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Columns resolved against a header."""
+
+    time: int
+    measured: tuple[int, ...]
+    model: tuple[int, ...]
+    measured_scale: tuple[float, ...]
+    model_scale: tuple[float, ...]
+    cycle: int | None
+    names: tuple[str, ...]
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.measured)
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    t: float
+    joints: tuple[int, ...]
+    residue: tuple[float, ...]
+    threshold: tuple[float, ...]
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "event": "collision",
+            "t": self.t,
+            "joints": list(self.joints),
+            "residue": list(self.residue),
+            "threshold": list(self.threshold),
+        }
+
+
+@dataclass(frozen=True)
+class ReplaySummary:
+    samples: int
+    duration_s: float
+    collisions: int
+    rejected_samples: int
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "event": "summary",
+            "samples": self.samples,
+            "duration_s": self.duration_s,
+            "collisions": self.collisions,
+            "rejected_samples": self.rejected_samples,
+        }
+
+
+def _numbered(prefix: str, header: Sequence[str]) -> tuple[str, ...] | None:
+    """``prefix1..prefixN`` as in the header, if they form the run 1..N."""
+    pattern = re.compile(re.escape(prefix) + r"(\d+)$")
+    found = {int(m.group(1)): name for name in header if (m := pattern.match(name))}
+    if not found:
+        return None
+    n = max(found)
+    if sorted(found) != list(range(1, n + 1)):
+        return None
+    return tuple(found[k] for k in range(1, n + 1))
+
+
+def _scales(name: str, scales: tuple[float, ...], n: int, path: str) -> tuple[float, ...]:
+    if len(scales) == 1:
+        return scales * n
+    if len(scales) != n:
+        raise InputError(
+            f"--{name} has {len(scales)} values for {n} joints (give 1 or {n})", path=path
+        )
+    return scales
+
+
+def resolve(columns: Columns, header: Sequence[str], path: str) -> Layout:
+    index = {name: k for k, name in enumerate(header)}
+
+    def find(name: str, what: str) -> int:
+        if name not in index:
+            shown = ", ".join(header[:12]) + (", …" if len(header) > 12 else "")
+            raise InputError(f"{what} column {name!r} not found (columns: {shown})", path=path)
+        return index[name]
+
+    measured = columns.measured or _numbered("i_", header)
+    model = columns.model or _numbered("idm_", header)
+    if measured is None:
+        raise InputError("no measured-current columns: name them with --measured", path=path)
+    if model is None:
+        raise InputError("no model-current columns: name them with --model", path=path)
+    if len(measured) != len(model):
+        raise InputError(
+            f"{len(measured)} measured columns but {len(model)} model columns", path=path
+        )
+    n = len(measured)
+    if not 1 <= n <= 12:
+        raise InputError(f"{n} joints; vcs-edge handles 1 to 12", path=path)
+    if columns.cycle is not None:
+        cycle: int | None = find(columns.cycle, "cycle")
+    else:
+        cycle = index.get("cycle_start")
+    return Layout(
+        time=find(columns.time, "time"),
+        measured=tuple(find(c, "measured") for c in measured),
+        model=tuple(find(c, "model") for c in model),
+        measured_scale=_scales("measured-scale", columns.measured_scale, n, path),
+        model_scale=_scales("model-scale", columns.model_scale, n, path),
+        cycle=cycle,
+        names=tuple(header),
+    )
+
+
+@dataclass(frozen=True)
+class Row:
+    line: int
+    t: float
+    measured: list[float]
+    model: list[float]
+    cycle_start: bool
+
+
+def read_rows(path: str) -> tuple[list[str], Iterator[tuple[int, list[str]]]]:
+    """The header and an iterator of (line number, cells); the file stays open while iterated."""
+    try:
+        handle = open(path, newline="", encoding="utf-8")  # noqa: SIM115 - closed by the generator
+    except OSError as exc:
+        raise InputError(f"cannot open: {exc.strerror}", path=path) from None
+    reader = csv.reader(handle)
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        handle.close()
+        raise InputError("the file is empty", path=path) from None
+    except (csv.Error, UnicodeDecodeError) as exc:
+        handle.close()
+        raise InputError(f"not a CSV file: {exc}", path=path, row=1) from None
+
+    def rows() -> Iterator[tuple[int, list[str]]]:
+        with handle:
+            line = 1
+            try:
+                for cells in reader:
+                    line = reader.line_num
+                    if cells:
+                        yield line, cells
+            except (csv.Error, UnicodeDecodeError) as exc:
+                raise InputError(f"not a CSV row: {exc}", path=path, row=line + 1) from None
+
+    return header, rows()
+
+
+def _cell(cells: list[str], k: int, line: int, layout: Layout, path: str) -> float:
+    """A cell as float; NaN for an empty/nan/inf cell (the sample is then rejected)."""
+    try:
+        text = cells[k]
+    except IndexError:
+        raise InputError(
+            f"the row has {len(cells)} cells, the header {len(layout.names)}",
+            path=path,
+            row=line,
+        ) from None
+    try:
+        value = float(text)
+    except ValueError:
+        if text.strip().lower() in _MISSING:
+            return math.nan
+        raise InputError(
+            f"{text!r} is not a number", path=path, row=line, column=layout.names[k]
+        ) from None
+    return value if math.isfinite(value) else math.nan
+
+
+def parse(path: str, layout: Layout, cells: list[str], line: int) -> Row:
+    t = _cell(cells, layout.time, line, layout, path)
+    if math.isnan(t):
+        raise InputError("the time is missing", path=path, row=line,
+                         column=layout.names[layout.time])
+    measured = [
+        _cell(cells, k, line, layout, path) * s
+        for k, s in zip(layout.measured, layout.measured_scale, strict=True)
+    ]
+    model = [
+        _cell(cells, k, line, layout, path) * s
+        for k, s in zip(layout.model, layout.model_scale, strict=True)
+    ]
+    cycle = False
+    if layout.cycle is not None:
+        c = _cell(cells, layout.cycle, line, layout, path)
+        cycle = c == c and c != 0.0  # NaN counts as no marker
+    return Row(line, t, measured, model, cycle)
+
+
+def replay_table(
+    path: str,
+    detector: Detector,
+    layout: Layout,
+    rows: Iterator[tuple[int, list[str]]],
+    *,
+    adapt_at: float | None = None,
+    rearm_s: float = 0.5,
+    on_event: Callable[[CollisionEvent], None] | None = None,
+    on_progress: Callable[[int], None] | None = None,
+    on_decision: Callable[[Row, Decision], None] | None = None,
+) -> ReplaySummary:
+    """Stream the rows through the detector; calls ``on_event`` as each event opens."""
+    merger = EventMerger(rearm_s)
+    samples = 0
+    rejected_before = detector.counters.rejected
+    collisions = 0
+    t_first: float | None = None
+    t_last = -math.inf
+    request_pending = adapt_at is not None
+    step = detector.step_values
+    for line, cells in rows:
+        row = parse(path, layout, cells, line)
+        if row.t <= t_last:
+            raise InputError(
+                f"time {row.t!r} does not increase (previous {t_last!r})",
+                path=path,
+                row=line,
+                column=layout.names[layout.time],
+            )
+        t_last = row.t
+        if t_first is None:
+            t_first = row.t
+        request = False
+        if request_pending and adapt_at is not None and row.t >= adapt_at:
+            request = True
+            request_pending = False
+        decision = step(row.t, row.measured, row.model, request, row.cycle_start)
+        samples += 1
+        if on_decision is not None:
+            on_decision(row, decision)
+        if merger.feed(decision):
+            collisions += 1
+            if on_event is not None:
+                on_event(
+                    CollisionEvent(
+                        t=row.t,
+                        joints=decision.joints,
+                        residue=decision.residue,
+                        threshold=decision.s_coll,
+                    )
+                )
+        if on_progress is not None and samples % 20000 == 0:
+            on_progress(samples)
+    return ReplaySummary(
+        samples=samples,
+        duration_s=(t_last - t_first) if t_first is not None else 0.0,
+        collisions=collisions,
+        rejected_samples=detector.counters.rejected - rejected_before,
+    )
