@@ -135,11 +135,45 @@ def evaluate(params: DetectorParams, rates: tuple[float, ...], seeds: int, peaks
                 row["constant"] = _summ(const_delays[(ph, pk)])
                 table[f"{ph}@{pk}A"] = row
         rate_rep["table"] = table
-        rate_rep["fa_examples"] = [(r["seed"], r["adaptive"]["fa_times"], r["basic"]["fa_times"])
-                                   for r in clean + coll
-                                   if r["adaptive"]["false_alarms"] or r["basic"]["false_alarms"]][:6]
+        # Totals over all phases, and paired comparisons on the collisions both methods catch.
+        per_method: dict[str, list[float | None]] = {"basic": [], "adaptive": [], "constant": []}
+        for r in coll:
+            per_method["basic"] += r["basic"]["delays"]
+            per_method["adaptive"] += r["adaptive"]["delays"]
+        for ph in PHASES:
+            for pk in peaks:
+                per_method["constant"] += const_delays[(ph, pk)]
+        # const_delays is ordered by (phase, peak), coll by job order: align by sorting the same way
+        order = sorted(range(len(coll)), key=lambda k: (PHASES.index(coll[k]["phase"]),
+                                                        peaks.index(coll[k]["peak"])))
+        basic = [per_method["basic"][k] for k in order]
+        adaptive = [per_method["adaptive"][k] for k in order]
+        constant = per_method["constant"]
+        rate_rep["totals"] = {m: _summ(v) for m, v in
+                              (("basic", basic), ("adaptive", adaptive), ("constant", constant))}
+        rate_rep["paired_ms"] = {
+            name: _paired(a, b)
+            for name, a, b in (("adaptive-constant", adaptive, constant),
+                               ("basic-constant", basic, constant),
+                               ("adaptive-basic", adaptive, basic))
+        }
+        rate_rep["fa_examples"] = [
+            (r["seed"], r["adaptive"]["fa_times"], r["basic"]["fa_times"])
+            for r in clean + coll
+            if r["adaptive"]["false_alarms"] or r["basic"]["false_alarms"]
+        ][:6]
         report[f"{int(rate)}Hz"] = rate_rep
     return report
+
+
+def _paired(a: list[float | None], b: list[float | None]) -> dict[str, Any]:
+    """Median of a − b (ms) over the collisions both detect, and how often a is sooner."""
+    pairs = [(x, y) for x, y in zip(a, b, strict=True) if x is not None and y is not None]
+    if not pairs:
+        return {"n": 0}
+    diffs = [1000.0 * (x - y) for x, y in pairs]
+    return {"n": len(pairs), "median_diff_ms": round(statistics.median(diffs), 1),
+            "a_sooner": sum(d < 0 for d in diffs), "equal": sum(d == 0 for d in diffs)}
 
 
 def _summ(delays: list[float | None]) -> dict[str, Any]:
@@ -174,11 +208,15 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(report))
     else:
         for rate, rep in report.items():
-            print(f"== {rate}: FA basic clean={rep['fa_basic_clean']} coll={rep['fa_basic_collision_runs']}"
-                  f"  adaptive clean={rep['fa_adaptive_clean']} coll={rep['fa_adaptive_collision_runs']}")
+            print(f"== {rate}: FA basic clean={rep['fa_basic_clean']} "
+                  f"coll={rep['fa_basic_collision_runs']}  adaptive "
+                  f"clean={rep['fa_adaptive_clean']} coll={rep['fa_adaptive_collision_runs']}")
             for name, row in rep["table"].items():
                 print(f"  {name:16s} " + "  ".join(
                     f"{m}: {v['detected']:>5s} {v['median_ms']!s:>6}ms" for m, v in row.items()))
+            print("  totals  " + "  ".join(f"{m}: {v['detected']} median {v['median_ms']} ms"
+                                            for m, v in rep["totals"].items()))
+            print("  paired  " + "  ".join(f"{k}: {v}" for k, v in rep["paired_ms"].items()))
             if rep["fa_examples"]:
                 print("  FA examples (seed, adaptive, basic):", rep["fa_examples"])
     return 0

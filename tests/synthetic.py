@@ -5,8 +5,8 @@ effects that matter to the detector:
 
 * a cyclic program of point-to-point moves with smooth (sin²) acceleration pulses, cruise phases
   and dwells, so every joint passes through steady, moving and reversing phases;
-* a controller model I_DM (eq. 2) with wrong inertia and gravity gains, no inertial coupling and a
-  mis-estimated friction; the true current has all of them;
+* a controller model I_DM (eq. 2) with wrong inertia and gravity gains, 75 % of the inertial
+  coupling and a mis-estimated friction; the true current has all of them;
 * a friction that warms up (drift), a first-order current-loop lag, Gaussian sensor noise and 1 mA
   quantisation on the measured current, 1 mA quantisation on the model current;
 * collisions as torque ramps (20 ms by default) spread over several joints, placed in a chosen
@@ -162,9 +162,8 @@ def make_run(
     err_f = rng.uniform(0.5, 1.2, nj)
     smooth_sign = np.tanh(qd / 0.02)
     gravity_term = gravity * np.cos(q + phi)
-    model = (
-        inertia * err_in * qdd + gravity_term * err_g + err_f * (coulomb * smooth_sign + viscous * qd)
-    )
+    friction_model = err_f * (coulomb * smooth_sign + viscous * qd)
+    model = inertia * err_in * qdd + gravity_term * err_g + friction_model
     warm = 1.0 + drift * np.exp(-tb / drift_tau_s)[:, None]
     # Inertial coupling from the neighbouring joint; the model has 75 % of it (M̂ is imperfect).
     coupling = 0.08 * np.roll(inertia * qdd, 1, axis=1)

@@ -160,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     if is_can_log:
         return _run_can_log(args, params, config, emit)
 
-    from vcs_edge.replay.tabular import Columns, read_rows, replay_table, resolve
+    from vcs_edge.replay.tabular import Columns, iter_rows, open_table, replay_table, resolve
 
     columns = Columns(
         time=args.time_column,
@@ -170,8 +170,13 @@ def run(args: argparse.Namespace) -> int:
         model_scale=_floats("--model-scale", args.model_scale),
         cycle=args.cycle_column,
     )
-    header, rows = read_rows(args.file)
-    layout = resolve(columns, header, args.file)
+    header, handle = open_table(args.file)
+    try:
+        layout = resolve(columns, header, args.file)
+    except BaseException:
+        handle.close()
+        raise
+    rows = iter_rows(args.file, layout, handle)
     if config is not None and config.n_joints != layout.n_joints:
         raise InputError(
             f"the file has {layout.n_joints} joints, {args.config} configures {config.n_joints}",

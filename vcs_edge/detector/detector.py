@@ -6,14 +6,14 @@ One sample per control cycle goes through, per joint (Fig. 12b):
 2. the residue R = I − I_DM (eq. 1);
 3. the motion FSM with its noise bounds (:mod:`.motion`);
 4. m̂err from the residue delayed by ``estimator_delay_s`` (:mod:`.model_error`, eqs. 7–11);
-5. the bias-estimation block, S_ident (eqs. 12–13) and Coll_bias (eqs. 14–16, :mod:`.sensitivity`);
+5. the bias-estimation block: S_ident (eqs. 12–13), Coll_bias (eqs. 14–16; :mod:`.sensitivity`);
 6. S = m̂err + Coll_bias (eq. 4), S_coll = α·S (eq. 17), and the test |R| > S_coll (eq. 3),
    skipped in MOVING.
 
-After a trip, the joint's estimators stop learning (the collision is not model error) for at most
-``freeze_max_s`` (docs/detector.md, D7). Time comes from the samples only; the detector has no clock,
-no I/O and no logging. :meth:`Detector.run_batch` runs the same kernel over recorded arrays, so the
-two paths give bitwise-identical results.
+After a trip, the joint's estimators stop learning (the collision is not model error) for at
+most ``freeze_max_s`` (docs/detector.md, D7). Time comes from the samples only; the detector has
+no clock, no I/O and no logging. :meth:`Detector.run_batch` runs the same kernel over recorded
+arrays, so the two paths give bitwise-identical results.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from vcs_edge.detector.filters import CascadeLowPass, section_gain, section_omega
 from vcs_edge.detector.model_error import ModelErrorEstimator
@@ -57,9 +57,12 @@ class Sample:
     """A work cycle starts at this sample (counts learning cycles)."""
 
 
-@dataclass(frozen=True, slots=True)
-class Decision:
-    """The outcome of one sample: the Collision vector and the per-joint diagnostics."""
+class Decision(NamedTuple):
+    """The outcome of one sample: the Collision vector and the per-joint diagnostics.
+
+    A named tuple rather than a dataclass: one is built per sample, and a frozen dataclass's
+    field-by-field ``object.__setattr__`` costs more than the rest of a joint's step.
+    """
 
     t: float
     collision: tuple[bool, ...]
@@ -154,6 +157,7 @@ class _Joint:
 
     __slots__ = (
         "bias",
+        "delay",
         "estimator",
         "filt_i",
         "filt_m",
@@ -178,6 +182,8 @@ class _Joint:
         """Forget the signal history (start, gap, restart); the learned bias is kept."""
         self.monitor.reset()
         self.estimator.reset()
+        # (t, |R|, steady) not yet seen by the m̂err block (D1)
+        self.delay: deque[tuple[float, float, bool]] = deque()
         self.frozen = False
         self.relearning = False
         self.freeze_first = -math.inf
@@ -200,7 +206,6 @@ class Detector:
         self._joints = [_Joint(params, b) for b in bias0]
         self._omega = section_omega(params.filter_cutoff_hz, params.filter_order)
         self._guard = params.bias_guard is BiasGuard.COMMITTED_IDENT
-        self._delay: deque[tuple[float, tuple[float, ...], tuple[bool, ...]]] = deque()
         self._last_dt = -1.0
         self._gain = 0.0
         self._noise_w = 0.0
@@ -354,7 +359,6 @@ class Detector:
                 joint.reset_chain()
                 joint.filt_i.reset(measured[j])
                 joint.filt_m.reset(model[j])
-            self._delay.clear()
             self._warm_until = t + p.warmup_s
             dt = 0.0
         else:
@@ -379,12 +383,21 @@ class Detector:
         guard = self._guard
         steady_only = p.noise_steady_only
 
+        floor = self._floor
+        freeze_hold = p.freeze_hold_s
+        freeze_max = p.freeze_max_s
+        horizon = t - delay
+        learn_bias = not warming
         residues: list[float] = []
-        abs_rs: list[float] = []
-        steadies: list[bool] = []
         motions: list[MotionState] = []
+        collision: list[bool] = []
+        s_colls: list[float] = []
+        s_idents: list[float] = []
+        m_errs: list[float] = []
+        biases: list[float] = []
         for j in range(n):
             joint = joints[j]
+            # 1. pre-processing and residue
             fi = joint.filt_i
             fm = joint.filt_m
             if start:
@@ -394,60 +407,51 @@ class Detector:
                 i_f = fi.update(measured[j], gain)
                 m_f = fm.update(model[j], gain)
             r = i_f - m_f if filtered else measured[j] - model[j]  # eq. 1
+            abs_r = r if r >= 0.0 else -r
+            # 2. motion FSM and its noise bounds
             d_i = fi.derivative()
             d_m = fm.derivative()
             state = joint.monitor.update(
                 d_i, d_m, fm.second_derivative(), steady_didm, steady_ddidm, sync_ratio
             )
-            if not (joint.frozen or start) and (
+            frozen = joint.frozen
+            if not (frozen or start) and (
                 state is STEADY or (not steady_only and state is not IMPULSE)
             ):
                 joint.monitor.learn(d_i - d_m, noise_w, clip=not warming)
-            residues.append(r)
-            abs_rs.append(r if r >= 0.0 else -r)
-            steadies.append(state is STEADY)
-            motions.append(state)
-
-        # The m̂err blocks see the residue delayed by estimator_delay_s (D1).
-        dq = self._delay
-        dq.append((t, tuple(abs_rs), tuple(steadies)))
-        horizon = t - delay
-        while dq and dq[0][0] <= horizon:
-            ts, d_abs, d_steady = dq.popleft()
-            for j in range(n):
-                joint = joints[j]
+            # 3. m̂err from the residue delayed by estimator_delay_s (D1)
+            dq = joint.delay
+            dq.append((t, abs_r, state is STEADY))
+            estimator = joint.estimator
+            while dq[0][0] <= horizon:
+                ts, d_abs, d_steady = dq.popleft()
                 if ts < joint.freeze_start or ts >= joint.freeze_end:
-                    joint.estimator.ingest(ts, d_abs[j], d_steady[j])
-
-        collision: list[bool] = []
-        s_colls: list[float] = []
-        s_idents: list[float] = []
-        m_errs: list[float] = []
-        biases: list[float] = []
-        floor = self._floor
-        for j in range(n):
-            joint = joints[j]
+                    estimator.ingest(ts, d_abs, d_steady)
+                if not dq:
+                    break
+            m_err = estimator.estimate
+            # 4. bias-estimation block and thresholds
             bias = joint.bias
-            m_err = joint.estimator.estimate
-            abs_r = abs_rs[j]
-            s_ident = bias.update(t, dt, abs_r, m_err, not (joint.frozen or warming))  # eqs. 12–16
+            s_ident = bias.update(t, dt, abs_r, m_err, learn_bias and not frozen)  # eqs. 12–16
             b = bias.coll_bias
             if guard and bias.learned and bias.committed > b:
                 b = bias.committed  # D6: S_coll never below the committed S_ident
             if b < floor[j]:
                 b = floor[j]
             s_coll = alpha * (m_err + b)  # eqs. 4 and 17
-            trip = not warming and motions[j] is not MOVING and abs_r > s_coll  # eq. 3
+            # 5. the collision test, skipped in MOVING (§3.2), and the freeze rule (D7)
+            trip = not warming and state is not MOVING and abs_r > s_coll  # eq. 3
             if trip:
                 self._on_trip(joint, t, delay)
-            elif joint.frozen and (
-                t - joint.freeze_last >= p.freeze_hold_s
-                or t - joint.freeze_first >= p.freeze_max_s
+            elif frozen and (
+                t - joint.freeze_last >= freeze_hold or t - joint.freeze_first >= freeze_max
             ):
                 joint.frozen = False
                 joint.freeze_end = t
-            elif joint.relearning and t - joint.freeze_last >= p.freeze_hold_s:
+            elif joint.relearning and t - joint.freeze_last >= freeze_hold:
                 joint.relearning = False
+            residues.append(r)
+            motions.append(state)
             collision.append(trip)
             s_colls.append(s_coll)
             s_idents.append(s_ident)
@@ -455,17 +459,17 @@ class Detector:
             biases.append(b)
 
         decision = Decision(
-            t=t,
-            collision=tuple(collision),
-            residue=tuple(residues),
-            s_coll=tuple(s_colls),
-            s_ident=tuple(s_idents),
-            m_err=tuple(m_errs),
-            coll_bias=tuple(biases),
-            motion=tuple(motions),
-            sensitivity=self.sensitivity,
-            bias_generation=self.bias_generation,
-            warming_up=warming,
+            t,
+            tuple(collision),
+            tuple(residues),
+            tuple(s_colls),
+            tuple(s_idents),
+            tuple(m_errs),
+            tuple(biases),
+            tuple(motions),
+            self.sensitivity,
+            self.bias_generation,
+            warming,
         )
         self._last = decision
         return decision

@@ -163,11 +163,10 @@ def _coerce(key: str, current: Any, value: Any) -> Any:
         if not isinstance(value, bool):
             raise ConfigError(f"expected true or false, got {value!r}", key=key)
         return value
-    if key in ("coll_bias0_a", "coll_bias_floor_a"):
-        if isinstance(value, (list, tuple)):
-            if not all(_is_number(v) for v in value):
-                raise ConfigError(f"expected a list of amperes, got {value!r}", key=key)
-            return tuple(float(v) for v in value)
+    if key in ("coll_bias0_a", "coll_bias_floor_a") and isinstance(value, (list, tuple)):
+        if not all(_is_number(v) for v in value):
+            raise ConfigError(f"expected a list of amperes, got {value!r}", key=key)
+        return tuple(float(v) for v in value)
     if key in ("learning_time_s", "cycle_length_s") and value is None:
         return None
     if key in ("filter_order", "learning_cycles"):

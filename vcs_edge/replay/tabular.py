@@ -12,10 +12,13 @@ is counted. A cell that is not a number, a missing column or a time that does no
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import re
-from collections.abc import Callable, Iterator, Sequence
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple, TextIO
 
 from vcs_edge.detector import Decision, Detector
 from vcs_edge.detector.events import EventMerger
@@ -147,8 +150,9 @@ def resolve(columns: Columns, header: Sequence[str], path: str) -> Layout:
     )
 
 
-@dataclass(frozen=True)
-class Row:
+class Row(NamedTuple):
+    """One data row in amperes (a tuple: built once per sample on the replay hot path)."""
+
     line: int
     t: float
     measured: list[float]
@@ -156,34 +160,81 @@ class Row:
     cycle_start: bool
 
 
-def read_rows(path: str) -> tuple[list[str], Iterator[tuple[int, list[str]]]]:
-    """The header and an iterator of (line number, cells); the file stays open while iterated."""
+CHUNK_ROWS = 20_000
+
+
+def open_table(path: str) -> tuple[list[str], TextIO]:
+    """The header cells and the open file, positioned on the first data line."""
     try:
-        handle = open(path, newline="", encoding="utf-8")  # noqa: SIM115 - closed by the generator
+        handle = open(path, newline="", encoding="utf-8")  # noqa: SIM115 - the caller closes it
     except OSError as exc:
         raise InputError(f"cannot open: {exc.strerror}", path=path) from None
-    reader = csv.reader(handle)
     try:
-        header = [h.strip() for h in next(reader)]
-    except StopIteration:
+        first = handle.readline()
+    except UnicodeDecodeError as exc:
         handle.close()
-        raise InputError("the file is empty", path=path) from None
-    except (csv.Error, UnicodeDecodeError) as exc:
+        raise InputError(f"not a text file: {exc.reason}", path=path, row=1) from None
+    if not first.strip():
         handle.close()
-        raise InputError(f"not a CSV file: {exc}", path=path, row=1) from None
+        raise InputError("the file is empty or has no header", path=path, row=1)
+    header = [h.strip() for h in next(csv.reader([first]))]
+    return header, handle
 
-    def rows() -> Iterator[tuple[int, list[str]]]:
-        with handle:
-            line = 1
+
+def iter_rows(path: str, layout: Layout, handle: TextIO) -> Iterator[Row]:
+    """The data rows as samples in amperes, parsed a chunk at a time.
+
+    A chunk is parsed by numpy's C reader; a chunk it refuses (an empty or non-numeric cell, a
+    short row) is parsed again row by row, which rejects the sample or raises the precise error.
+    """
+    import numpy as np
+
+    cols = (layout.time, *layout.measured, *layout.model)
+    if layout.cycle is not None:
+        cols = (*cols, layout.cycle)
+    n = layout.n_joints
+    m_scale = np.array(layout.measured_scale)
+    f_scale = np.array(layout.model_scale)
+    line = 1
+    with handle:
+        while True:
             try:
-                for cells in reader:
-                    line = reader.line_num
-                    if cells:
-                        yield line, cells
-            except (csv.Error, UnicodeDecodeError) as exc:
-                raise InputError(f"not a CSV row: {exc}", path=path, row=line + 1) from None
+                lines = list(itertools.islice(handle, CHUNK_ROWS))
+            except UnicodeDecodeError as exc:
+                raise InputError(f"not a text file: {exc.reason}", path=path) from None
+            if not lines:
+                return
+            first_line = line + 1
+            line += len(lines)
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # numpy warns on blank lines
+                    arr = np.loadtxt(lines, delimiter=",", usecols=cols, ndmin=2, dtype=float,
+                                     comments=None)
+                if arr.shape[0] != sum(1 for ln in lines if ln.strip()):
+                    raise ValueError("blank lines")
+            except ValueError:
+                yield from _rows_slowly(path, layout, lines, first_line)
+                continue
+            times = arr[:, 0].tolist()
+            measured = (arr[:, 1 : 1 + n] * m_scale).tolist()
+            model = (arr[:, 1 + n : 1 + 2 * n] * f_scale).tolist()
+            if layout.cycle is not None:
+                marks = arr[:, -1]
+                cycles = ((marks != 0.0) & ~np.isnan(marks)).tolist()
+            else:
+                cycles = [False] * len(times)
+            for k, t in enumerate(times):
+                if t != t or t in (math.inf, -math.inf):
+                    raise InputError("the time is missing", path=path, row=first_line + k,
+                                     column=layout.names[layout.time])
+                yield Row(first_line + k, t, measured[k], model[k], cycles[k])
 
-    return header, rows()
+
+def _rows_slowly(path: str, layout: Layout, lines: list[str], first_line: int) -> Iterator[Row]:
+    for k, cells in enumerate(csv.reader(lines)):
+        if cells:
+            yield parse(path, layout, cells, first_line + k)
 
 
 def _cell(cells: list[str], k: int, line: int, layout: Layout, path: str) -> float:
@@ -231,7 +282,7 @@ def replay_table(
     path: str,
     detector: Detector,
     layout: Layout,
-    rows: Iterator[tuple[int, list[str]]],
+    rows: Iterable[Row],
     *,
     adapt_at: float | None = None,
     rearm_s: float = 0.5,
@@ -248,23 +299,23 @@ def replay_table(
     t_last = -math.inf
     request_pending = adapt_at is not None
     step = detector.step_values
-    for line, cells in rows:
-        row = parse(path, layout, cells, line)
-        if row.t <= t_last:
+    for row in rows:
+        t = row.t
+        if t <= t_last:
             raise InputError(
-                f"time {row.t!r} does not increase (previous {t_last!r})",
+                f"time {t!r} does not increase (previous {t_last!r})",
                 path=path,
-                row=line,
+                row=row.line,
                 column=layout.names[layout.time],
             )
-        t_last = row.t
+        t_last = t
         if t_first is None:
-            t_first = row.t
+            t_first = t
         request = False
-        if request_pending and adapt_at is not None and row.t >= adapt_at:
+        if request_pending and adapt_at is not None and t >= adapt_at:
             request = True
             request_pending = False
-        decision = step(row.t, row.measured, row.model, request, row.cycle_start)
+        decision = step(t, row.measured, row.model, request, row.cycle_start)
         samples += 1
         if on_decision is not None:
             on_decision(row, decision)
@@ -273,7 +324,7 @@ def replay_table(
             if on_event is not None:
                 on_event(
                     CollisionEvent(
-                        t=row.t,
+                        t=t,
                         joints=decision.joints,
                         residue=decision.residue,
                         threshold=decision.s_coll,

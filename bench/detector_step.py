@@ -1,0 +1,109 @@
+"""Detector cost per sample and replay throughput (docs/detector.md, "Speed").
+
+    python -m bench.detector_step [--quick] [--json]
+
+Measured side by side in one run, as medians of repeated passes:
+
+* ``step``: µs per ``Detector.step_values`` call at 6 and 12 joints (1 kHz synthetic signal);
+* ``floor``: µs per sample of the cheapest possible monitor on the same data, a constant per-joint
+  threshold on |I − I_DM| in plain Python — the ratio step/floor tells what the paper's blocks
+  cost over the bare minimum, whatever the machine's speed today;
+* ``replay``: the whole ``vcs-edge replay`` path on a 1 kHz × 6-joint CSV (parse + detect), as a
+  multiple of real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+
+from tests.synthetic import make_run
+from vcs_edge.detector import Detector
+
+
+def _rows(n_joints: int, duration_s: float) -> list[tuple[float, list[float], list[float]]]:
+    run = make_run(rate_hz=1000.0, duration_s=duration_s, n_joints=n_joints, seed=3)
+    return list(zip(run.t.tolist(), run.measured.tolist(), run.model.tolist(), strict=True))
+
+
+def _time_step(rows: list[tuple[float, list[float], list[float]]], n_joints: int) -> float:
+    det = Detector(n_joints)
+    step = det.step_values
+    t0 = time.perf_counter()
+    for t, i, m in rows:
+        step(t, i, m)
+    return (time.perf_counter() - t0) / len(rows) * 1e6
+
+
+def _time_floor(rows: list[tuple[float, list[float], list[float]]], n_joints: int) -> float:
+    thr = [1.0] * n_joints
+    t0 = time.perf_counter()
+    hits = 0
+    for _t, i, m in rows:
+        hits += any(abs(a - b) > c for a, b, c in zip(i, m, thr, strict=True))
+    return (time.perf_counter() - t0) / len(rows) * 1e6
+
+
+def _replay_speed(duration_s: float, repeats: int) -> float:
+    from vcs_edge.cli import main
+
+    run = make_run(rate_hz=1000.0, duration_s=duration_s, n_joints=6, seed=4)
+    fd, path = tempfile.mkstemp(suffix=".csv")
+    with os.fdopen(fd, "w") as f:
+        f.write("t," + ",".join(f"i_{k}" for k in range(1, 7)) + ","
+                + ",".join(f"idm_{k}" for k in range(1, 7)) + ",cycle_start\n")
+        for t, i, m, c in zip(run.t, run.measured, run.model, run.cycle_start, strict=True):
+            f.write(f"{t:.6f}," + ",".join(f"{v:.4f}" for v in i) + ","
+                    + ",".join(f"{v:.4f}" for v in m) + f",{int(c)}\n")
+    speeds = []
+    try:
+        for _ in range(repeats):
+            devnull = open(os.devnull, "w")  # noqa: SIM115
+            stdout, sys.stdout = sys.stdout, devnull
+            t0 = time.perf_counter()
+            try:
+                main(["replay", path, "--json"])
+            finally:
+                sys.stdout = stdout
+                devnull.close()
+            speeds.append(duration_s / (time.perf_counter() - t0))
+    finally:
+        os.unlink(path)
+    return statistics.median(speeds)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="detector step cost and replay throughput")
+    ap.add_argument("--quick", action="store_true", help="short signals, few repeats (< 20 s)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    duration = 4.0 if args.quick else 20.0
+    repeats = 3 if args.quick else 7
+    report: dict[str, object] = {"python": sys.version.split()[0]}
+    for nj in (6, 12):
+        rows = _rows(nj, duration)
+        steps = [_time_step(rows, nj) for _ in range(repeats)]
+        floors = [_time_floor(rows, nj) for _ in range(repeats)]
+        step, floor = statistics.median(steps), statistics.median(floors)
+        report[f"step_us_{nj}j"] = round(step, 2)
+        report[f"floor_us_{nj}j"] = round(floor, 2)
+        report[f"step_over_floor_{nj}j"] = round(step / floor, 1)
+        report[f"realtime_x_1khz_{nj}j"] = round(1000.0 / step, 1)
+    report["replay_csv_x_realtime_1khz_6j"] = round(_replay_speed(duration, repeats), 1)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for key, value in report.items():
+            print(f"{key:32s} {value}")
+        ok = report["step_us_6j"] <= 20.0  # type: ignore[operator]
+        print(f"target ≤ 20 µs per 6-joint step: {'met' if ok else 'MISSED'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
