@@ -21,7 +21,14 @@ EXIT_INTERNAL = 1
 EXIT_USAGE = 2
 
 # Subcommand modules, imported lazily so that e.g. `replay` never imports MuJoCo.
-SUBCOMMANDS: tuple[str, ...] = ("replay", "simulate")
+SUBCOMMANDS: tuple[str, ...] = (
+    "run",
+    "replay",
+    "simulate",
+    "check_config",
+    "command",
+    "events",
+)
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -34,7 +41,12 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-level", default="WARNING", help="stderr log level (default WARNING)")
     subparsers = parser.add_subparsers(title="subcommands", dest="subcommand", metavar="COMMAND")
     for name in SUBCOMMANDS:
-        module = importlib.import_module(f"vcs_edge.cli.{name}")
+        try:
+            module = importlib.import_module(f"vcs_edge.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"vcs_edge.cli.{name}":
+                raise
+            continue  # a subcommand not in this build must not break the others
         module.add_subparser(subparsers)
     return parser
 

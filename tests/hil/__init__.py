@@ -1,0 +1,1 @@
+"""Hardware-in-the-loop tests: run with tests/hil/run (see docs/testing.md)."""

@@ -1,0 +1,193 @@
+"""Robot YAML configs: the shipped ones load, every error names file, line and key path."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from vcs_edge.cli import main
+from vcs_edge.config import Mode, Reaction, load_config
+from vcs_edge.errors import ConfigError
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+HEAD = f"""\
+robot:
+  joints: 6
+bus:
+  interface: virtual
+  channel: x
+dbc: {CONFIGS / "vcs_edge.dbc"}
+"""
+
+
+def write(tmp_path: Path, body: str, head: str = HEAD) -> Path:
+    path = tmp_path / "robot.yaml"
+    path.write_text(head + textwrap.dedent(body))
+    return path
+
+
+def error(tmp_path: Path, body: str, head: str = HEAD) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        load_config(write(tmp_path, body, head))
+    return info.value
+
+
+@pytest.mark.parametrize("name", ["ns12.yaml", "cia402_example.yaml"])
+def test_shipped_configs_load(name):
+    config = load_config(CONFIGS / name)
+    assert config.n_joints == 6
+    assert config.mode is Mode.PROTECT
+    assert config.dbc_path.is_file()
+    assert len(config.config_hash) == 16
+    assert config.detector.alpha == pytest.approx(1.05)
+
+
+def test_cia402_mapping_is_permille_of_rated_current():
+    config = load_config(CONFIGS / "cia402_example.yaml")
+    assert config.spec.measured[0].signal == "CurrentActual"
+    assert config.spec.measured[0].scale == pytest.approx(12.5 / 1000)
+    assert config.spec.feedforward[2].signal == "TorqueOffset"
+    assert config.spec.feedforward[2].scale == pytest.approx(-8.0 / 1000)
+    assert config.spec.cycle_counters == ()  # paired by time window
+
+
+def test_minimal_config_takes_defaults(tmp_path):
+    config = load_config(write(tmp_path, ""))
+    assert config.protocol.stop_repeats == 3 and config.protocol.status_rate_hz == 20
+    assert config.supervision.input_loss_reaction is Reaction.STOP
+    assert config.events.pre_s == 2.0 and config.events.post_s == 0.5
+    assert config.detector == load_config(write(tmp_path, "detector: {}\n")).detector
+
+
+def test_relative_paths_are_relative_to_the_yaml(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "r.dbc").write_bytes((CONFIGS / "vcs_edge.dbc").read_bytes())
+    path = tmp_path / "sub" / "r.yaml"
+    path.write_text(
+        "robot: {joints: 2}\nbus: {interface: virtual, channel: x}\ndbc: r.dbc\nstate: {dir: st}\n"
+    )
+    config = load_config(path)
+    assert config.dbc_path == (tmp_path / "sub" / "r.dbc").resolve()
+    assert config.state.dir == (tmp_path / "sub" / "st").resolve()
+    assert config.events.dir == config.state.dir / "events"
+
+
+def test_state_dir_from_environment(tmp_path, monkeypatch):
+    monkeypatch.setenv("STATE_DIRECTORY", str(tmp_path / "sd"))
+    assert load_config(write(tmp_path, "")).state.dir == tmp_path / "sd"
+    config = load_config(write(tmp_path, "state: {dir: '${STATE_DIRECTORY}/x'}\n"))
+    assert config.state.dir == tmp_path / "sd" / "x"
+    monkeypatch.delenv("STATE_DIRECTORY")
+    err = error(tmp_path, "state: {dir: '$STATE_DIRECTORY'}\n")
+    assert (err.line, err.key) == (7, "state.dir") and "not set" in err.message
+
+
+@pytest.mark.parametrize(
+    ("body", "line", "key", "words"),
+    [
+        ("colour: red\n", 7, "colour", "unknown key"),
+        ("detector:\n  alpha: 0.9\n", 8, "detector.alpha", "expected a number ≥ 1"),
+        ("detector:\n  alpah: 1.1\n", 8, "detector.alpah", "did you mean 'alpha'"),
+        ("detector:\n  learning_cycles: 2.5\n", 8, "detector.learning_cycles", "integer"),
+        ("detector:\n  preset: paper\n", 8, "detector.preset", "expected one of"),
+        ("protocol:\n  stop: {repeats: 40}\n", 8, "protocol.stop.repeats", "1..16"),
+        ("protocol:\n  status:\n    rate: 20\n", 9, "protocol.status.rate", "did you mean"),
+        ("supervision:\n  input_timeout_s: -1\n", 8, "supervision.input_timeout_s", "> 0"),
+        (
+            "supervision:\n  input_loss_reaction: halt\n",
+            8,
+            "supervision.input_loss_reaction",
+            "stop, report",
+        ),
+        ("events:\n  max_mb: big\n", 8, "events.max_mb", "expected a number"),
+        ("signals:\n  signs: [1, 1, 1]\n", 8, "signals.signs", "6 values"),
+        ("pairing:\n  fault_after: 0\n", 8, "pairing.fault_after", "≥ 1"),
+        (
+            "protocol:\n  command: {message: VCS_Comand}\n",
+            8,
+            "protocol.command.message",
+            "near matches: VCS_Command",
+        ),
+        ("state: [1]\n", 7, "state", "expected a mapping"),
+    ],
+)
+def test_errors_name_line_and_key(tmp_path, body, line, key, words):
+    err = error(tmp_path, body)
+    assert (err.line, err.key) == (line, key), str(err)
+    assert words in err.message
+    assert str(err).startswith(f"{tmp_path / 'robot.yaml'}:{line}: {key}: ")
+
+
+def test_robot_section_errors(tmp_path):
+    head = HEAD.replace("  joints: 6\n", "  joints: 13\n")
+    err = error(tmp_path, "", head)
+    assert (err.line, err.key) == (2, "robot.joints") and "at most 12" in err.message
+    err = error(tmp_path, "", HEAD.replace("  joints: 6\n", "  mode: watch\n  joints: 6\n"))
+    assert (err.line, err.key) == (2, "robot.mode")
+    err = error(tmp_path, "", HEAD.replace("robot:\n  joints: 6\n", ""))
+    assert err.key == "robot" and "missing required key" in err.message
+
+
+def test_dbc_errors(tmp_path):
+    err = error(tmp_path, "", HEAD.replace(str(CONFIGS / "vcs_edge.dbc"), "missing.dbc"))
+    assert (err.line, err.key) == (6, "dbc") and "DBC file not found" in err.message
+
+
+def test_explicit_signal_names_are_checked_against_the_dbc(tmp_path):
+    head = HEAD.replace("  joints: 6\n", "  joints: 2\n")
+    body = """\
+    signals:
+      layout: explicit
+      joints:
+        - measured: {message: VCS_MeasCurrent1, signal: I_J1}
+          feedforward: {message: VCS_FfCurrent1, signal: Iff_J1}
+        - measured: {message: VCS_MeasCurrent1, signal: I_J22, scale: -1}
+          feedforward: {message: VCS_FfCurrent1, signal: Iff_J2}
+      cycle_counters:
+        - {message: VCS_MeasCurrent1, signal: CycleCounter}
+        - {message: VCS_FfCurrent1, signal: CycleCounter}
+    """
+    err = error(tmp_path, body, head)
+    assert (err.line, err.key) == (12, "signals.joints[1].measured.signal"), str(err)
+    assert "has no signal 'I_J22'" in err.message
+    config = load_config(write(tmp_path, body.replace("I_J22", "I_J2"), head))
+    assert config.spec.measured[1].scale == -1.0
+
+
+def test_explicit_joint_count_must_match(tmp_path):
+    body = """\
+    signals:
+      joints:
+        - measured: {message: VCS_MeasCurrent1, signal: I_J1}
+          feedforward: {message: VCS_FfCurrent1, signal: Iff_J1}
+    """
+    err = error(tmp_path, body)
+    assert (err.line, err.key) == (9, "signals.joints") and "expected 6 joints" in err.message
+
+
+def test_yaml_syntax_and_duplicate_keys(tmp_path):
+    err = error(tmp_path, "detector: {alpha: [1\n")
+    assert err.line == 8 and "not valid YAML" in err.message
+    err = error(tmp_path, "events: {}\nevents: {}\n")
+    assert (err.line, err.key) == (8, "events") and "duplicate" in err.message
+
+
+def test_config_hash_follows_detector_and_mapping(tmp_path):
+    a = load_config(write(tmp_path, "")).config_hash
+    assert load_config(write(tmp_path, "events: {max_mb: 5}\n")).config_hash == a
+    assert load_config(write(tmp_path, "detector: {alpha: 1.1}\n")).config_hash != a
+    assert load_config(write(tmp_path, "signals: {signs: [1, -1, 1, 1, 1, 1]}\n")).config_hash != a
+
+
+def test_check_config_cli(tmp_path, capsys):
+    assert main(["check-config", str(CONFIGS / "ns12.yaml")]) == 0
+    assert ": OK (6 joints" in capsys.readouterr().out
+    bad = write(tmp_path, "detector:\n  alpha: 0.5\n")
+    assert main(["check-config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}:8: detector.alpha: expected a number ≥ 1, got 0.5" in err
+    assert main(["check-config", "--show", str(CONFIGS / "cia402_example.yaml")]) == 0
+    assert "detector.tau_a_s = 600.0" in capsys.readouterr().out

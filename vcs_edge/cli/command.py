@@ -1,0 +1,102 @@
+"""``vcs-edge command adapt|reset|mute|unmute|profile [--profile N] --config ROBOT.yaml``.
+
+Sends the E2E-protected command frame on the robot's bus. The alive counter is the daemon's
+``LastCmdCounter`` + 1, read from its status frame (``--counter`` overrides it); the result is
+read back from the next status frames. Exit codes: 0 accepted, 3 rejected or refused by the
+daemon, 4 no status frame heard (is the daemon running?), 2 bad config or arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+EXIT_REJECTED = 3
+EXIT_NO_ANSWER = 4
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "command",
+        help="send a command (adapt, reset, mute, unmute, profile) to the daemon",
+        description="Send a command frame to a running daemon and report its answer.",
+    )
+    parser.add_argument(
+        "action",
+        nargs="?",
+        choices=("adapt", "reset", "mute", "unmute", "profile"),
+        help="the command (profile needs --profile N)",
+    )
+    parser.add_argument("--profile", type=int, metavar="N", help="select learned-state profile N")
+    parser.add_argument("--config", required=True, metavar="ROBOT.yaml", help="robot config")
+    parser.add_argument("--channel", help="override bus.channel")
+    parser.add_argument("--interface", help="override bus.interface")
+    parser.add_argument("--counter", type=int, help="alive counter 0..15 (default: from status)")
+    parser.add_argument("--timeout", type=float, default=1.0, help="seconds to wait (1.0)")
+    parser.add_argument("--no-wait", action="store_true", help="send and do not wait")
+    parser.set_defaults(func=_command)
+
+
+def _command(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    import can
+
+    from vcs_edge.config import load_config
+    from vcs_edge.daemon.client import send_command
+    from vcs_edge.errors import BusFault, ConfigError
+    from vcs_edge.frames import CommandCode, CommandResult
+    from vcs_edge.frames.codec import can_filters_for
+
+    action = args.action or ("profile" if args.profile is not None else None)
+    if action is None:
+        raise ConfigError("give a command: adapt, reset, mute, unmute or --profile N")
+    if (action == "profile") != (args.profile is not None):
+        raise ConfigError("--profile N goes with the profile command (and only with it)")
+    if args.counter is not None and not 0 <= args.counter <= 15:
+        raise ConfigError(f"--counter must be 0..15, got {args.counter}")
+    config = load_config(args.config)
+    if args.profile is not None and not 0 <= args.profile < config.protocol.n_profiles:
+        raise ConfigError(f"--profile must be 0..{config.protocol.n_profiles - 1}")
+    bus_cfg = replace(
+        config.bus,
+        interface=args.interface or config.bus.interface,
+        channel=args.channel or config.bus.channel,
+    )
+    protocol = config.protocol_frames()
+    code = {
+        "adapt": CommandCode.ADAPT_REQ,
+        "reset": CommandCode.RESET,
+        "mute": CommandCode.MUTE,
+        "unmute": CommandCode.UNMUTE,
+        "profile": CommandCode.PROFILE,
+    }[action]
+    filters = can_filters_for([(protocol.status.frame_id, protocol.status.is_extended)])
+    try:
+        bus = can.Bus(ignore_config=True, can_filters=filters, **bus_cfg.bus_kwargs())
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+        raise BusFault(f"cannot open bus {bus_cfg.interface}:{bus_cfg.channel}: {exc}") from exc
+    try:
+        outcome = send_command(
+            bus,
+            protocol,
+            code,
+            args.profile or 0,
+            counter=args.counter,
+            timeout=args.timeout,
+            wait=not args.no_wait,
+        )
+    finally:
+        bus.shutdown()
+    if args.no_wait:
+        print(f"{code.name} sent with counter {outcome.counter}")
+        return 0
+    if outcome.result is None:
+        print(
+            f"{code.name}: no status frame from the daemon within {args.timeout} s", file=sys.stderr
+        )
+        return EXIT_NO_ANSWER
+    state = outcome.status.state.name if outcome.status else "?"
+    print(f"{code.name} (counter {outcome.counter}): {outcome.result.name}; daemon {state}")
+    return 0 if outcome.result is CommandResult.ACCEPTED else EXIT_REJECTED

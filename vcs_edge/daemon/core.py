@@ -1,0 +1,598 @@
+"""The daemon without its loop: :class:`Daemon` turns received frames and clock ticks into stop,
+status and counter frames, state files and event files.
+
+The loop that owns the bus (:mod:`vcs_edge.daemon.loop`) calls :meth:`Daemon.handle_message`
+for every received frame and :meth:`Daemon.poll` after each receive (timers). Time enters only
+as the ``now`` argument (a monotonic clock in the daemon, simulated time in a lock-step demo or
+a test); detector time comes from the frame timestamps. Frames leave through the ``send``
+callable given at construction.
+
+On a collision the first stop frame is handed to ``send`` inside :meth:`handle_message`, before
+any logging, event recording or file I/O; the K−1 repeats follow from :meth:`poll`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from vcs_edge import __version__
+from vcs_edge.config import Mode, Reaction, RobotConfig
+from vcs_edge.daemon.events import EventRecorder, IoWorker
+from vcs_edge.daemon.states import Action, Input, transition
+from vcs_edge.daemon.store import StateStore
+from vcs_edge.daemon.supervisor import ErrorKind, ErrorRate, RateLimitedLog, classify_error_frame
+from vcs_edge.detector import Decision, Detector, DetectorState
+from vcs_edge.detector import SensitivityState as DetSensitivity
+from vcs_edge.frames import (
+    CommandCode,
+    CommandResult,
+    CommandValidator,
+    DaemonState,
+    FrameRejected,
+    SensitivityState,
+    Status,
+    StatusCounters,
+    StopFrame,
+    StopReason,
+)
+from vcs_edge.pipeline import EventMerger, Pipeline, Step
+
+log = logging.getLogger("vcs_edge.daemon")
+
+_SUPERVISED = (DaemonState.MONITORING, DaemonState.LEARNING, DaemonState.MUTED)
+_LEARNING = (DetSensitivity.INIT, DetSensitivity.LEARNING)
+_SAMPLE_STATE = {
+    Input.SAMPLE_UNARMED: DaemonState.IDLE,
+    Input.SAMPLE_ARMED: DaemonState.MONITORING,
+    Input.SAMPLE_LEARNING: DaemonState.LEARNING,
+}
+_COMMAND_INPUT = {
+    CommandCode.ADAPT_REQ: Input.ADAPT_REQ,
+    CommandCode.RESET: Input.RESET,
+    CommandCode.MUTE: Input.MUTE,
+    CommandCode.UNMUTE: Input.UNMUTE,
+    CommandCode.PROFILE: Input.PROFILE,
+}
+
+
+def joint_mask(decision: Decision) -> int:
+    mask = 0
+    for j, tripped in enumerate(decision.collision):
+        if tripped:
+            mask |= 1 << j
+    return mask
+
+
+class Daemon:
+    def __init__(
+        self,
+        config: RobotConfig,
+        send: Callable[[can.Message], None],
+        *,
+        worker: IoWorker | None = None,
+        wall_clock: Callable[[], float] = time.time,
+        persist: bool = True,
+    ) -> None:
+        self.config = config
+        self._send = send
+        self._wall = wall_clock
+        self.observe = config.mode is Mode.OBSERVE
+        self.protocol = config.protocol_frames()
+        pc = config.protocol
+        self.validator = CommandValidator(
+            self.protocol, max_delta=pc.command_max_delta, n_profiles=pc.n_profiles
+        )
+        self._cmd_key = (self.protocol.command.frame_id, self.protocol.command.is_extended)
+        self.pipeline = Pipeline(config.codec(), config.detector, config.pairing)
+        self.n_joints = config.n_joints
+        self.config_hash = config.config_hash
+        self.worker = worker or IoWorker()
+        self.store: StateStore | None = (
+            StateStore(config.state.dir, self.config_hash, self.n_joints) if persist else None
+        )
+        ev = config.events
+        self.recorder = EventRecorder(
+            ev.dir,
+            n_joints=self.n_joints,
+            pre_s=ev.pre_s,
+            post_s=ev.post_s,
+            max_mb=ev.max_mb,
+            base_meta={
+                "robot": config.robot.name,
+                "config": str(config.path),
+                "config_hash": self.config_hash,
+                "version": __version__,
+                "n_joints": self.n_joints,
+                "mode": config.mode.value,
+            },
+            worker=self.worker,
+        )
+        self._merger = EventMerger(ev.rearm_s)
+        self._ratelog = RateLimitedLog(log, config.supervision.log_interval_s)
+        self._error_rate = ErrorRate()
+
+        self.state = DaemonState.STARTING
+        self.last_stop_reason: StopReason | None = None
+        self.counts: Counter[str] = Counter()
+        self.profile = 0
+        self._profiles: dict[int, DetectorState] = {}
+        self._fresh = Detector(self.n_joints, config.detector).export_state()
+        self.learning_interrupted: list[int] = []
+        self._armed = False
+        self._last_sample_at = 0.0
+        self._mute_until: float | None = None
+        self._stop_counter = 0
+        self._stop_queue: deque[tuple[float, can.Message]] = deque()
+        self._stop_send_failed = False
+        self._last_stop_sent = False
+        self._status_counter = 0
+        self._counters_counter = 0
+        self._status_period = 1.0 / pc.status_rate_hz
+        self._counters_period = 1.0 / pc.counters_rate_hz
+        self._next_status = 0.0
+        self._next_counters = 0.0
+        self._next_save = 0.0
+        self._saved: DetectorState | None = None
+        self._saved_key: tuple[int, DetSensitivity] | None = None
+        self._seen_rejects = 0
+        self._poll_due = 0.0  # poll() does nothing before this clock time (see _wake)
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    @property
+    def detector(self) -> Detector:
+        return self.pipeline.detector
+
+    def start(self, now: float) -> None:
+        """Load the learned state and go from STARTING to IDLE (call once the bus is open)."""
+        if self.store is not None:
+            report = self.store.load(self.config.protocol.n_profiles)
+            self._profiles = dict(report.states)
+            self.profile = report.active_profile
+            self.learning_interrupted = list(report.interrupted)
+            self.counts["state_corrupt"] += len(report.corrupt)
+            self.counts["state_stale"] += len(report.stale)
+            self.counts["learning_interrupted"] += len(report.interrupted)
+        state = self._profiles.get(self.profile)
+        if state is not None:
+            self.detector.restore_state(state)
+            self._saved = self.detector.export_state()
+            self._saved_key = (self.detector.bias_generation, self.detector.sensitivity)
+            log.info(
+                "profile %d: learned state loaded (bias generation %d)",
+                self.profile,
+                state.bias_generation,
+            )
+        self._next_save = now + self.config.state.save_interval_s
+        self._apply(Input.READY, now)
+        self._next_status = now
+        self._next_counters = now
+
+    def shutdown(self, now: float) -> None:
+        """Final state save and event flush (SIGTERM); synchronous."""
+        self.recorder.flush()
+        self.worker.drain()
+        if self.store is not None:
+            state = self.detector.export_state()
+            self.store.save(self.profile, state, self._wall())
+            self.store.save_active(self.profile)
+        self.worker.close()
+        log.info("stopped: %s", self.status_line())
+
+    # --- frames ----------------------------------------------------------------------------
+
+    def handle_message(self, msg: can.Message, now: float) -> None:
+        if msg.is_error_frame:
+            self._on_error_frame(msg, now)
+            return
+        if (msg.arbitration_id, msg.is_extended_id) == self._cmd_key:
+            self._on_command(msg, now)
+            return
+        pipeline = self.pipeline
+        step = pipeline.feed(msg)
+        if step is not None:
+            self._on_step(step, now)
+            return
+        if pipeline.rejected_total != self._seen_rejects:
+            self._seen_rejects = pipeline.rejected_total
+            self._ratelog.log(
+                logging.WARNING, "reject", now, "frame rejected: %s", pipeline.last_reject
+            )
+        if pipeline.pairer.fault and self._armed and self.state in _SUPERVISED:
+            self.fault(
+                StopReason.FAULT_INPUT_LOSS,
+                now,
+                f"{pipeline.pairer.consecutive_incomplete} consecutive incomplete cycles",
+            )
+
+    def _on_step(self, step: Step, now: float) -> None:
+        self._last_sample_at = now
+        sample = step.sample
+        d = step.decision
+        if sample.armed is not self._armed:
+            self._armed = sample.armed
+            self._poll_due = now  # the input timeout starts or stops applying
+        if d is not None and d.any_collision:
+            # Muted or observing: merge trips into events (no latch holds them back).
+            opens = self._merger.feed(d)
+            if opens or not (self.observe or self.state is DaemonState.MUTED):
+                self._apply(Input.TRIP, now, reason=StopReason.COLLISION, decision=d)
+        if d is None:
+            event = Input.SAMPLE_UNARMED
+        elif d.sensitivity in _LEARNING:
+            event = Input.SAMPLE_LEARNING
+        else:
+            event = Input.SAMPLE_ARMED
+        # Hot path: a sample that confirms the running state changes nothing (as transition()
+        # says for it); skip building the transition.
+        if _SAMPLE_STATE[event] is not self.state:
+            self._apply(event, now)
+        self.recorder.add(step, self.state)
+
+    def _on_command(self, msg: can.Message, now: float) -> None:
+        try:
+            command = self.validator.validate(msg)
+        except FrameRejected as exc:
+            self.counts["commands_rejected"] += 1
+            self._ratelog.log(logging.WARNING, "command", now, "command rejected: %s", exc)
+            self._next_status = now
+            self._wake(now)
+            return
+        tr = self._apply(_COMMAND_INPUT[command.code], now, argument=command.argument)
+        if Action.REFUSE in tr.actions:
+            self.validator.last_result = CommandResult.REFUSED
+            self.counts["commands_refused"] += 1
+            log.warning("command %s refused in state %s", command.code.name, self.state.name)
+        else:
+            self.counts["commands_accepted"] += 1
+            log.info(
+                "command %s(%d) accepted; state %s",
+                command.code.name,
+                command.argument,
+                self.state.name,
+            )
+        self._next_status = now  # the sender sees the result in the next status frame
+        self._wake(now)
+
+    def _on_error_frame(self, msg: can.Message, now: float) -> None:
+        self.counts["error_frames"] += 1
+        kind = classify_error_frame(msg)
+        rate = self._error_rate.add(now)
+        self._ratelog.log(
+            logging.WARNING,
+            "errframe",
+            now,
+            "CAN error frame (%s, class 0x%X, data %s)",
+            kind.value,
+            msg.arbitration_id,
+            bytes(msg.data).hex(),
+        )
+        limit = self.config.supervision.error_frames_fault
+        if kind is ErrorKind.BUS_OFF:
+            self.counts["bus_off"] += 1
+            self.bus_fault(now, "bus-off")
+        elif limit and rate >= limit:
+            self.bus_fault(now, f"{rate} error frames within 1 s")
+
+    # --- faults (also called by the loop) --------------------------------------------------
+
+    def bus_fault(self, now: float, detail: str) -> None:
+        self.counts["bus_faults"] += 1
+        self.fault(StopReason.FAULT_BUS, now, detail)
+
+    def internal_error(self, now: float, exc: BaseException) -> None:
+        self.counts["internal_errors"] += 1
+        if self._ratelog.log(logging.ERROR, "internal", now, "internal error: %r", exc):
+            log.debug("internal error", exc_info=exc)
+        self.fault(StopReason.FAULT_INTERNAL, now, repr(exc))
+
+    def fault(self, reason: StopReason, now: float, detail: str) -> None:
+        self.counts[f"fault_{reason.name.lower()}"] += 1
+        self._ratelog.log(logging.ERROR, f"fault{reason}", now, "FAULT %s: %s", reason.name, detail)
+        if reason is StopReason.FAULT_INPUT_LOSS:
+            self.pipeline.input_lost()
+        self._apply(Input.FAULT, now, reason=reason, detail=detail)
+
+    # --- the state machine's actions -------------------------------------------------------
+
+    def _apply(
+        self,
+        event: Input,
+        now: float,
+        *,
+        reason: StopReason | None = None,
+        decision: Decision | None = None,
+        argument: int = 0,
+        detail: str = "",
+    ) -> Any:
+        before = self.state
+        tr = transition(before, event, observe=self.observe)
+        actions = tr.actions
+        if not actions:
+            if tr.state is not before:
+                self._changed(before, tr.state, now)
+            return tr
+        if Action.SEND_STOP in actions:
+            assert reason is not None
+            self._stop(0 if decision is None else joint_mask(decision), reason, now)
+        else:
+            self._last_stop_sent = False
+        self.state = tr.state
+        if Action.END_MUTE in actions:
+            self._mute_until = None
+        if Action.START_MUTE in actions:
+            self._mute_until = now + self.config.supervision.mute_max_s
+            self._wake(now)
+            log.warning("MUTED for at most %.1f s", self.config.supervision.mute_max_s)
+        if Action.CLEAR_STOP in actions:
+            self.last_stop_reason = None
+        if Action.RESTART_DETECTOR in actions:
+            self.pipeline.restart()
+        if Action.APPLY_ADAPT in actions:
+            self.pipeline.request_adapt()
+        if Action.APPLY_PROFILE in actions:
+            self._switch_profile(argument, now)
+        if Action.RECORD in actions:
+            self._record(event, before, reason, decision, detail, now)
+        if tr.state is not before:
+            self._changed(before, tr.state, now)
+        return tr
+
+    def _changed(self, before: DaemonState, after: DaemonState, now: float) -> None:
+        self.state = after
+        self._next_status = now  # report state changes at once
+        self._wake(now)
+        level = (
+            logging.WARNING
+            if after in (DaemonState.COLLISION, DaemonState.FAULT)
+            else (logging.INFO)
+        )
+        log.log(level, "state %s -> %s", before.name, after.name)
+
+    def _stop(self, mask: int, reason: StopReason, now: float) -> None:
+        if reason is StopReason.COLLISION:
+            send = not self.observe
+        else:
+            send = not self.observe and self._reaction(reason) is Reaction.STOP
+        self.last_stop_reason = reason
+        self._last_stop_sent = send
+        if not send:
+            self.counts["stops_suppressed"] += 1
+            log.warning(
+                "would stop (%s, joints mask 0x%X): not sent (%s)",
+                reason.name,
+                mask,
+                "observe mode" if self.observe else "reaction: report",
+            )
+            return
+        pc = self.config.protocol
+        counter = self._stop_counter
+        self._stop_counter = (counter + 1) % 16
+        # The first copy is encoded and sent alone, before anything else; the repeats after.
+        self._transmit(self.protocol.encode_stop(StopFrame(mask, reason, counter, 0)), stop=True)
+        self.counts["stops_sent"] += 1
+        for k in range(1, pc.stop_repeats):
+            msg = self.protocol.encode_stop(StopFrame(mask, reason, counter, k))
+            self._stop_queue.append((now + k * pc.stop_interval_s, msg))
+        if pc.stop_interval_s == 0:
+            self._send_due_stops(now)
+        self._wake(now)
+        log.warning("STOP sent: %s, joints mask 0x%X", reason.name, mask)
+
+    def _reaction(self, reason: StopReason) -> Reaction:
+        sup = self.config.supervision
+        if reason is StopReason.FAULT_INPUT_LOSS:
+            return sup.input_loss_reaction
+        if reason is StopReason.FAULT_BUS:
+            return sup.bus_fault_reaction
+        return sup.internal_fault_reaction
+
+    def _transmit(self, msg: can.Message, *, stop: bool = False) -> bool:
+        try:
+            self._send(msg)
+        except (can.CanError, OSError) as exc:
+            self.counts["send_failures"] += 1
+            if stop:
+                self._stop_send_failed = True
+                self._poll_due = 0.0
+            self._ratelog.log(logging.ERROR, "send", time.monotonic(), "send failed: %s", exc)
+            return False
+        return True
+
+    def _send_due_stops(self, now: float) -> None:
+        queue = self._stop_queue
+        while queue and queue[0][0] <= now:
+            self._transmit(queue.popleft()[1], stop=True)
+
+    def _record(
+        self,
+        event: Input,
+        before: DaemonState,
+        reason: StopReason | None,
+        decision: Decision | None,
+        detail: str,
+        now: float,
+    ) -> None:
+        if event is Input.TRIP:
+            kind = "collision"
+            if before is DaemonState.MUTED:
+                kind = "muted-collision"
+                self.counts["muted_trips"] += 1
+            elif self.observe:
+                kind = "would-stop"
+            self.counts["collisions"] += 1
+        else:
+            kind = f"fault-{reason.name.lower().removeprefix('fault_')}" if reason else "fault"
+        meta: dict[str, Any] = {
+            "reason": reason.name if reason else None,
+            "state_before": before.name,
+            "state_after": self.state.name,
+            "profile": self.profile,
+            "detail": detail,
+            "wall_time": self._wall(),
+            "stop_sent": self._last_stop_sent,
+        }
+        t = self._last_t()
+        if decision is not None:
+            t = decision.t
+            meta.update(
+                joints=list(decision.joints),
+                residue=list(decision.residue),
+                threshold=list(decision.s_coll),
+                bias_generation=decision.bias_generation,
+            )
+        self.recorder.trigger(kind, t, now, meta)
+
+    def _last_t(self) -> float:
+        ring = self.recorder._ring
+        return ring[-1].t if ring else 0.0
+
+    def _switch_profile(self, profile: int, now: float) -> None:
+        if profile == self.profile:
+            return
+        det = self.detector
+        current = det.export_state()
+        self._profiles[self.profile] = current
+        self._save(self.profile, current)
+        new = self._profiles.get(profile, self._fresh)
+        det.restore_state(new)
+        self.profile = profile
+        self._saved = det.export_state()
+        self._saved_key = (det.bias_generation, det.sensitivity)
+        store = self.store
+        if store is not None:
+            self.worker.submit(lambda: store.save_active(profile))
+        log.info("profile %d active (bias generation %d)", profile, new.bias_generation)
+
+    def _save(self, profile: int, state: DetectorState) -> None:
+        store = self.store
+        if store is None:
+            return
+        wall = self._wall()
+        self.worker.submit(lambda: store.save(profile, state, wall))
+
+    # --- timers ----------------------------------------------------------------------------
+
+    def poll(self, now: float) -> None:
+        """Run the timers. Cheap when nothing is due: called after every received frame."""
+        if now < self._poll_due:
+            return
+        self._poll(now)
+        self._poll_due = min(self.next_deadline(now), now + 0.05)
+
+    def _wake(self, now: float) -> None:
+        """A timer was set or moved earlier: the next poll() must run."""
+        self._poll_due = now
+
+    def _poll(self, now: float) -> None:
+        if self._stop_queue:
+            self._send_due_stops(now)
+        if self._stop_send_failed:
+            self._stop_send_failed = False
+            self.bus_fault(now, "stop frame could not be sent")
+        if (
+            self._armed
+            and self.state in _SUPERVISED
+            and now - self._last_sample_at > self.config.supervision.input_timeout_s
+        ):
+            self.fault(
+                StopReason.FAULT_INPUT_LOSS,
+                now,
+                f"no complete sample for {now - self._last_sample_at:.3f} s",
+            )
+        if self._mute_until is not None and now >= self._mute_until:
+            log.warning("mute time limit reached")
+            self._apply(Input.MUTE_EXPIRED, now)
+        if now >= self._next_status:
+            self._next_status = now + self._status_period
+            self._transmit(self.encode_status())
+        if now >= self._next_counters:
+            self._next_counters = now + self._counters_period
+            self._transmit(self.encode_counters())
+        self.recorder.poll(now)
+        self._maybe_save(now)
+
+    def next_deadline(self, now: float) -> float:
+        """The clock time by which :meth:`poll` must run again."""
+        deadline = min(self._next_status, self._next_counters, self._next_save)
+        if self._stop_queue:
+            deadline = min(deadline, self._stop_queue[0][0])
+        if self._mute_until is not None:
+            deadline = min(deadline, self._mute_until)
+        if self._armed and self.state in _SUPERVISED:
+            timeout = self.config.supervision.input_timeout_s
+            deadline = min(deadline, self._last_sample_at + timeout + 1e-4)
+        return deadline
+
+    def _maybe_save(self, now: float) -> None:
+        det = self.detector
+        key = (det.bias_generation, det.sensitivity)
+        if key == self._saved_key and now < self._next_save:
+            return
+        self._next_save = now + self.config.state.save_interval_s
+        self._saved_key = key
+        state = det.export_state()
+        if state != self._saved:
+            self._saved = state
+            self._profiles[self.profile] = state
+            self._save(self.profile, state)
+
+    # --- status ----------------------------------------------------------------------------
+
+    def status(self) -> Status:
+        det = self.detector
+        return Status(
+            state=self.state,
+            sensitivity=SensitivityState[det.sensitivity.name],
+            armed=self._armed,
+            profile=self.profile,
+            bias_generation=det.bias_generation,
+            counter=self._status_counter,
+            last_stop_reason=self.last_stop_reason,
+            last_command_counter=self.validator.last_seen_counter,
+            last_command_result=self.validator.last_result,
+            incomplete_run=self.pipeline.pairer.consecutive_incomplete,
+        )
+
+    def encode_status(self) -> can.Message:
+        msg = self.protocol.encode_status(self.status())
+        self._status_counter = (self._status_counter + 1) % 16
+        return msg
+
+    def counters(self) -> StatusCounters:
+        p = self.pipeline
+        stats = p.pairer.stats()
+        return StatusCounters(
+            frames=p.frames + self.validator.accepted + sum(self.validator.rejected.values()),
+            rejected=p.rejected_total + sum(self.validator.rejected.values()),
+            incomplete=stats.incomplete + stats.missed,
+            counter=self._counters_counter,
+        )
+
+    def encode_counters(self) -> can.Message:
+        msg = self.protocol.encode_counters(self.counters())
+        self._counters_counter = (self._counters_counter + 1) % 16
+        return msg
+
+    def status_line(self) -> str:
+        """One human line (systemd STATUS=, logs)."""
+        det = self.detector
+        stats = self.pipeline.pairer.stats()
+        mute = ""
+        if self._mute_until is not None:
+            mute = " (muted)"
+        return (
+            f"{self.state.name}{mute} armed={int(self._armed)} profile={self.profile} "
+            f"sensitivity={det.sensitivity.name} bias_gen={det.bias_generation} "
+            f"stop={self.last_stop_reason.name if self.last_stop_reason else '-'} "
+            f"frames={self.pipeline.frames} rejected={self.pipeline.rejected_total} "
+            f"incomplete={stats.incomplete + stats.missed} "
+            f"errors={self.counts['error_frames']} faults="
+            f"{sum(v for k, v in self.counts.items() if k.startswith('fault_'))}"
+        )

@@ -1,0 +1,306 @@
+"""Event files: a window of signals around each collision and fault, written off the stop path.
+
+Format (``EVENTS_DIR/<UTC time>-<seq>-<kind>.npz``, numpy's compressed npz):
+
+* ``meta``: a 0-d string array holding one JSON object (see :func:`read_meta`; docs/daemon.md);
+* ``t`` (N,) sample times, s; ``measured`` (I), ``feedforward`` (I_DM), ``residue`` (R),
+  ``s_coll``, ``s_ident``, ``m_err``, ``coll_bias`` (N, n) in A; ``collision`` (N, n) bool;
+  ``motion`` (N, n) int8 (MotionState values); ``sensitivity`` (N,) int8;
+  ``daemon_state`` (N,) int8 (DaemonState values).
+
+The pre-window (``events.pre_s``) is a ring of the last samples; the post-window
+(``events.post_s``) is collected after the trigger, and the file is written by the
+:class:`IoWorker` thread, so the stop frame never waits for disk. Retention: after each write
+the oldest files are deleted until the directory holds at most ``events.max_mb``.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import json
+import logging
+import os
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vcs_edge.daemon.store import atomic_write
+from vcs_edge.pipeline import Step
+
+log = logging.getLogger(__name__)
+
+SUFFIX = ".npz"
+
+
+class IoWorker:
+    """One background thread for file writes (events, state). Jobs never raise into the loop:
+    a failing job is logged and counted."""
+
+    def __init__(self, *, threaded: bool = True) -> None:
+        self.failures = 0
+        self.done = 0
+        self._threaded = threaded
+        self._queue: queue.Queue[Callable[[], object] | None] = queue.Queue()
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._run, name="vcs-edge-io", daemon=True)
+            self._thread.start()
+
+    def submit(self, job: Callable[[], object]) -> None:
+        if self._threaded:
+            self._queue.put(job)
+        else:
+            self._do(job)
+
+    def drain(self, timeout: float = 10.0) -> bool:
+        """Wait until every submitted job has run (True) or ``timeout`` passed."""
+        if not self._threaded:
+            return True
+        deadline = time.monotonic() + timeout
+        while self._queue.unfinished_tasks:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.002)
+        return True
+
+    def close(self, timeout: float = 10.0) -> None:
+        if self._thread is not None:
+            self.drain(timeout)
+            self._queue.put(None)
+            self._thread.join(timeout)
+            self._thread = None
+
+    def _run(self) -> None:
+        while True:
+            job = self._queue.get()
+            try:
+                if job is None:
+                    return
+                self._do(job)
+            finally:
+                self._queue.task_done()
+
+    def _do(self, job: Callable[[], object]) -> None:
+        try:
+            job()
+            self.done += 1
+        except Exception:
+            self.failures += 1
+            log.exception("background write failed")
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    """One recorded sample."""
+
+    t: float
+    measured: tuple[float, ...]
+    feedforward: tuple[float, ...]
+    residue: tuple[float, ...]
+    s_coll: tuple[float, ...]
+    s_ident: tuple[float, ...]
+    m_err: tuple[float, ...]
+    coll_bias: tuple[float, ...]
+    collision: tuple[bool, ...]
+    motion: tuple[Any, ...]  # MotionState members (values taken when written)
+    sensitivity: Any  # SensitivityState
+    daemon_state: int
+
+
+class _Pending:
+    __slots__ = ("deadline", "meta", "rows", "t_end")
+
+    def __init__(self, rows: list[Row], t_end: float, deadline: float, meta: dict[str, Any]):
+        self.rows = rows
+        self.t_end = t_end
+        self.deadline = deadline
+        self.meta = meta
+
+
+class EventRecorder:
+    """Keeps the pre-window ring and the events being completed. ``add`` per armed sample,
+    ``trigger`` on a collision or fault, ``poll`` with the clock (ends a post-window when no
+    samples come, e.g. on input loss)."""
+
+    def __init__(
+        self,
+        directory: Path,
+        *,
+        n_joints: int,
+        pre_s: float,
+        post_s: float,
+        max_mb: float,
+        base_meta: dict[str, Any],
+        worker: IoWorker,
+    ) -> None:
+        self.dir = Path(directory)
+        self.n_joints = n_joints
+        self.pre_s = pre_s
+        self.post_s = post_s
+        self.max_bytes = int(max_mb * 1024 * 1024)
+        self.base_meta = base_meta
+        self.worker = worker
+        self._ring: deque[Row] = deque()
+        self._pending: list[_Pending] = []
+        self._seq = 0
+        self.written = 0
+        self.deleted = 0
+
+    def add(self, step: Step, daemon_state: int) -> None:
+        d = step.decision
+        if d is None:
+            return
+        s = step.sample
+        row = Row(
+            s.t,
+            s.measured,
+            s.feedforward,
+            d.residue,
+            d.s_coll,
+            d.s_ident,
+            d.m_err,
+            d.coll_bias,
+            d.collision,
+            d.motion,
+            d.sensitivity,
+            daemon_state,
+        )
+        ring = self._ring
+        ring.append(row)
+        horizon = row.t - self.pre_s
+        while ring and ring[0].t < horizon:
+            ring.popleft()
+        if self._pending:
+            for p in self._pending:
+                p.rows.append(row)
+            self._finish(lambda p: row.t >= p.t_end)
+
+    def trigger(self, kind: str, t: float, now: float, meta: dict[str, Any]) -> None:
+        """Start an event at sample time ``t`` (clock ``now``)."""
+        self._seq += 1
+        full = {**self.base_meta, **meta, "kind": kind, "t": t, "seq": self._seq}
+        full.setdefault("wall_time", time.time())
+        # The clock deadline ends the post-window if samples stop coming.
+        self._pending.append(_Pending(list(self._ring), t + self.post_s, now + self.post_s, full))
+        if self.post_s == 0:
+            self._finish(lambda p: True)
+
+    def poll(self, now: float) -> None:
+        if self._pending:
+            self._finish(lambda p: now >= p.deadline + 0.5)
+
+    def flush(self) -> None:
+        """Write every pending event now (shutdown)."""
+        self._finish(lambda p: True)
+
+    def _finish(self, done: Callable[[_Pending], bool]) -> None:
+        keep = []
+        for p in self._pending:
+            if done(p):
+                self.worker.submit(functools.partial(self._write, p.rows, p.meta))
+            else:
+                keep.append(p)
+        self._pending = keep
+
+    # --- in the worker thread -------------------------------------------------------------
+
+    def _write(self, rows: list[Row], meta: dict[str, Any]) -> Path:
+        import numpy as np
+
+        n = self.n_joints
+
+        def mat(name: str, dtype: Any) -> Any:
+            return np.array([getattr(r, name) for r in rows], dtype=dtype).reshape(len(rows), n)
+
+        wall = float(meta["wall_time"])
+        stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(wall)) + f"{wall % 1:.3f}"[1:] + "Z"
+        name = f"{stamp}-{meta['seq']:04d}-{meta['kind']}{SUFFIX}"
+        meta = {**meta, "samples": len(rows), "file": name}
+        buf = io.BytesIO()
+        np.savez_compressed(
+            buf,
+            meta=np.array(json.dumps(meta, sort_keys=True)),
+            t=np.array([r.t for r in rows], dtype=float),
+            measured=mat("measured", float),
+            feedforward=mat("feedforward", float),
+            residue=mat("residue", float),
+            s_coll=mat("s_coll", float),
+            s_ident=mat("s_ident", float),
+            m_err=mat("m_err", float),
+            coll_bias=mat("coll_bias", float),
+            collision=mat("collision", bool),
+            motion=np.array([[m.value for m in r.motion] for r in rows], dtype=np.int8).reshape(
+                len(rows), n
+            ),
+            sensitivity=np.array([r.sensitivity.value for r in rows], dtype=np.int8),
+            daemon_state=np.array([r.daemon_state for r in rows], dtype=np.int8),
+        )
+        path = self.dir / name
+        atomic_write(path, buf.getvalue())
+        self.written += 1
+        log.info("event %s written (%d samples)", name, len(rows))
+        self.deleted += enforce_retention(self.dir, self.max_bytes)
+        return path
+
+
+def event_files(directory: Path) -> list[Path]:
+    """Event files, oldest first (names start with the UTC time)."""
+    try:
+        return sorted(p for p in Path(directory).iterdir() if p.name.endswith(SUFFIX))
+    except FileNotFoundError:
+        return []
+
+
+def enforce_retention(directory: Path, max_bytes: int) -> int:
+    """Delete the oldest event files until the total is ≤ ``max_bytes``; the count deleted."""
+    files = event_files(directory)
+    sizes = []
+    for p in files:
+        try:
+            sizes.append(p.stat().st_size)
+        except FileNotFoundError:
+            sizes.append(0)
+    total = sum(sizes)
+    deleted = 0
+    for p, size in zip(files, sizes, strict=True):
+        if total <= max_bytes:
+            break
+        try:
+            os.unlink(p)
+            deleted += 1
+        except FileNotFoundError:
+            pass
+        total -= size
+    return deleted
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    import numpy as np
+
+    with np.load(path, allow_pickle=False) as data:
+        meta: dict[str, Any] = json.loads(str(data["meta"]))
+    return meta
+
+
+def read_event(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(meta, arrays)`` of one event file."""
+    import numpy as np
+
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files if k != "meta"}
+        meta: dict[str, Any] = json.loads(str(data["meta"]))
+    return meta, arrays
+
+
+def iter_events(directory: Path) -> Iterator[tuple[Path, dict[str, Any] | None]]:
+    for p in event_files(directory):
+        try:
+            yield p, read_meta(p)
+        except Exception:  # a damaged file is listed, not fatal
+            yield p, None

@@ -1,0 +1,228 @@
+"""The receive loop: owns the bus, drives :class:`~vcs_edge.daemon.core.Daemon`, talks to systemd.
+
+One thread, one loop: ``bus.recv(timeout)`` with the timeout bounded by the daemon's next timer,
+then ``handle_message`` and ``poll``. Not ``can.Notifier``: its thread dies silently when a
+listener raises, and the stop path must not depend on it. The bus is opened with
+``ignore_config=True`` (no ``~/can.conf`` surprises) and kernel filters built from the DBC IDs
+of the current frames and the command frame (error frames pass on SocketCAN regardless).
+
+SIGTERM/SIGINT set a flag (and a wake-up event); the loop sends STOPPING=1, saves the state,
+flushes the events and returns 0. A receive failure (interface down, bus-off reported by the
+driver as an error) is a bus fault: FAULT with its reaction, then reconnects with exponential
+backoff while the watchdog keeps being fed by this loop.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from types import FrameType
+from typing import Any
+
+import can
+
+from vcs_edge.config import RobotConfig
+from vcs_edge.daemon.core import Daemon
+from vcs_edge.daemon.events import IoWorker
+from vcs_edge.daemon.supervisor import Backoff
+from vcs_edge.daemon.systemd import Notifier, watchdog_interval
+from vcs_edge.errors import BusFault
+
+log = logging.getLogger("vcs_edge.daemon")
+
+BusFactory = Callable[[RobotConfig, list[Any]], can.BusABC]
+
+MAX_RECV_TIMEOUT_S = 0.1  # bounds the reaction time to a stop request
+SEND_TIMEOUT_S = 0.005
+STATUS_LINE_PERIOD_S = 2.0
+UNHEALTHY_AFTER = 50  # consecutive internal errors: stop feeding the watchdog
+
+
+def receive_filters(config: RobotConfig) -> list[Any]:
+    codec = config.codec()
+    protocol = config.protocol_frames()
+    return list(codec.can_filters) + list(protocol.can_filters)
+
+
+def open_bus(config: RobotConfig, filters: list[Any]) -> can.BusABC:
+    try:
+        return can.Bus(ignore_config=True, can_filters=filters, **config.bus.bus_kwargs())
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+        raise BusFault(
+            f"cannot open bus {config.bus.interface}:{config.bus.channel}: {exc}"
+        ) from exc
+
+
+class DaemonLoop:
+    def __init__(
+        self,
+        config: RobotConfig,
+        *,
+        bus_factory: BusFactory = open_bus,
+        notifier: Notifier | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+        worker: IoWorker | None = None,
+        persist: bool = True,
+    ) -> None:
+        self.config = config
+        self._factory = bus_factory
+        self._filters = receive_filters(config)
+        self.notifier = notifier or Notifier()
+        self._clock = clock
+        self._stop = threading.Event()
+        self._bus: can.BusABC | None = None
+        self.daemon = Daemon(
+            config, self._send, worker=worker, wall_clock=wall_clock, persist=persist
+        )
+        sup = config.supervision
+        self._backoff = Backoff(sup.reconnect_min_s, sup.reconnect_max_s)
+        self._wd_interval = watchdog_interval()
+        self._next_wd = 0.0
+        self._next_status_line = 0.0
+        self._consecutive_errors = 0
+        self.reconnects = 0
+        self.iterations = 0
+
+    # --- control ---------------------------------------------------------------------------
+
+    def request_stop(self) -> None:
+        """Ask the loop to stop (thread- and signal-safe)."""
+        self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def _send(self, msg: can.Message) -> None:
+        bus = self._bus
+        if bus is None:
+            raise can.CanError("bus not open")
+        bus.send(msg, timeout=SEND_TIMEOUT_S)
+
+    # --- run -------------------------------------------------------------------------------
+
+    def run(self) -> int:
+        """Open the bus (raises :class:`BusFault` if it cannot), then loop until stopped."""
+        restore = self._install_signals()
+        try:
+            self._bus = self._factory(self.config, self._filters)
+            now = self._clock()
+            self.daemon.start(now)
+            self.daemon.poll(now)
+            # Long-lived start-up objects leave the collector's view: fewer, shorter GC pauses
+            # on the stop path.
+            gc.collect()
+            gc.freeze()
+            self.notifier.ready(self.daemon.status_line())
+            log.info(
+                "running on %s:%s, %d joints, mode %s, state dir %s",
+                self.config.bus.interface,
+                self.config.bus.channel,
+                self.config.n_joints,
+                self.config.mode.value,
+                self.config.state.dir,
+            )
+            self._loop()
+            self.notifier.stopping("stopping: " + self.daemon.status_line())
+            self.daemon.shutdown(self._clock())
+            return 0
+        finally:
+            if self._bus is not None:
+                self._bus.shutdown()
+                self._bus = None
+            restore()
+
+    def _loop(self) -> None:
+        daemon = self.daemon
+        clock = self._clock
+        stop = self._stop
+        while not stop.is_set():
+            now = clock()
+            timeout = daemon.next_deadline(now) - now
+            timeout = MAX_RECV_TIMEOUT_S if timeout > MAX_RECV_TIMEOUT_S else max(timeout, 0.0)
+            bus = self._bus
+            assert bus is not None
+            try:
+                msg = bus.recv(timeout)
+            except (can.CanError, OSError) as exc:
+                daemon.bus_fault(clock(), f"receive failed: {exc}")
+                self._reconnect()
+                continue
+            now = clock()
+            try:
+                if msg is not None:
+                    daemon.handle_message(msg, now)
+                daemon.poll(now)
+                self._consecutive_errors = 0
+            except Exception as exc:  # a bug must not end the monitor: FAULT, count, go on
+                self._consecutive_errors += 1
+                try:
+                    daemon.internal_error(now, exc)
+                except Exception:
+                    log.exception("error while handling an internal error")
+            self.iterations += 1
+            self._housekeeping(now)
+
+    def _housekeeping(self, now: float) -> None:
+        """Watchdog and STATUS=, only from this loop, only while it is healthy."""
+        if (
+            self._wd_interval is not None
+            and now >= self._next_wd
+            and self._consecutive_errors < UNHEALTHY_AFTER
+        ):
+            self.notifier.watchdog()
+            self._next_wd = now + self._wd_interval / 3
+        if self.notifier.enabled and now >= self._next_status_line:
+            self._next_status_line = now + STATUS_LINE_PERIOD_S
+            self.notifier.status(self.daemon.status_line())
+
+    def _reconnect(self) -> None:
+        bus = self._bus
+        self._bus = None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except Exception:
+                log.exception("closing the failed bus")
+        while not self._stop.is_set():
+            delay = self._backoff.next_delay()
+            log.warning("bus down; reconnecting in %.2f s", delay)
+            end = self._clock() + delay
+            while not self._stop.is_set():
+                now = self._clock()
+                if now >= end:
+                    break
+                self.daemon.poll(now)  # timers go on (mute limit, status attempts are counted)
+                self._housekeeping(now)
+                self._stop.wait(min(0.05, end - now))
+            if self._stop.is_set():
+                return
+            try:
+                self._bus = self._factory(self.config, self._filters)
+            except BusFault as exc:
+                log.warning("%s", exc)
+                continue
+            self.reconnects += 1
+            self._backoff.reset()
+            log.warning("bus reconnected (state stays %s until RESET)", self.daemon.state.name)
+            return
+
+    def _install_signals(self) -> Callable[[], None]:
+        if threading.current_thread() is not threading.main_thread():
+            return lambda: None
+
+        def handler(signum: int, frame: FrameType | None) -> None:
+            self.request_stop()
+
+        old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+
+        def restore() -> None:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+        return restore

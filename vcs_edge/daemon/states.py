@@ -1,0 +1,139 @@
+"""The daemon state machine: every transition in one pure function, :func:`transition`.
+
+States are the status frame's :class:`~vcs_edge.frames.DaemonState`. The daemon turns inputs
+(samples, trips, faults, commands, the mute timer) into an :class:`Input`, calls
+:func:`transition` and carries out the returned :class:`Action` set. Whether a ``SEND_STOP``
+really reaches the bus (``mode: observe``, fault reaction ``report``) is decided by the daemon;
+the state machine is the same in both modes, except that in ``observe`` a trip does not latch
+(so that every would-be stop is recorded).
+
+Rules (docs/daemon.md has the table):
+
+* COLLISION latches until RESET. FAULT latches too: a stopped robot is restarted by a person.
+* A trip while FAULT (reaction ``report``: the robot may still move) is a COLLISION.
+* A fault while COLLISION stays COLLISION (the robot is already stopped); it is still logged.
+* MUTE is refused in COLLISION/FAULT (reset first) and while muted (a mute cannot be extended
+  without an UNMUTE first: its time limit must hold); a fault ends a mute.
+* ADAPT_REQ is refused while learning, muted (the planned contact must not be learned), and in
+  COLLISION/FAULT. PROFILE is refused while learning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum, auto
+
+from vcs_edge.frames import DaemonState
+
+
+class Input(Enum):
+    READY = auto()  # config valid, bus open, state loaded
+    SAMPLE_UNARMED = auto()
+    SAMPLE_ARMED = auto()  # armed, detector not learning
+    SAMPLE_LEARNING = auto()  # armed, detector in INIT or LEARNING
+    TRIP = auto()  # the detector reports a collision
+    FAULT = auto()  # input loss, bus fault or internal error
+    RESET = auto()
+    MUTE = auto()
+    UNMUTE = auto()
+    MUTE_EXPIRED = auto()
+    ADAPT_REQ = auto()
+    PROFILE = auto()
+
+
+class Action(Enum):
+    SEND_STOP = auto()  # the stop frame (reason from the input), first copy now
+    RECORD = auto()  # write an event file (collision, would-stop, muted trip, fault)
+    REFUSE = auto()  # a command not allowed in this state (status: REFUSED)
+    CLEAR_STOP = auto()  # forget LastStopReason
+    RESTART_DETECTOR = auto()  # a new warm-up after leaving COLLISION/FAULT
+    START_MUTE = auto()
+    END_MUTE = auto()
+    APPLY_ADAPT = auto()
+    APPLY_PROFILE = auto()
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    state: DaemonState
+    actions: frozenset[Action] = frozenset()
+
+
+S = DaemonState
+A = Action
+_RUNNING = (S.IDLE, S.MONITORING, S.LEARNING)
+_LATCHED = (S.COLLISION, S.FAULT)
+_SAMPLE_STATE = {
+    Input.SAMPLE_UNARMED: S.IDLE,
+    Input.SAMPLE_ARMED: S.MONITORING,
+    Input.SAMPLE_LEARNING: S.LEARNING,
+}
+
+
+def _t(state: DaemonState, *actions: Action) -> Transition:
+    return Transition(state, frozenset(actions))
+
+
+def transition(state: DaemonState, event: Input, *, observe: bool = False) -> Transition:
+    """The next state and the actions for ``event`` in ``state``."""
+    if state is S.STARTING:
+        if event is Input.READY:
+            return _t(S.IDLE)
+        if event is Input.FAULT:
+            return _t(S.FAULT, A.SEND_STOP, A.RECORD)
+        if event in (Input.RESET, Input.MUTE, Input.UNMUTE, Input.ADAPT_REQ, Input.PROFILE):
+            return _t(state, A.REFUSE)
+        return _t(state)
+
+    if event is Input.FAULT:
+        if state is S.COLLISION:
+            return _t(state, A.RECORD)
+        if state is S.FAULT:
+            return _t(state)
+        ends_mute = (A.END_MUTE,) if state is S.MUTED else ()
+        return _t(S.FAULT, A.SEND_STOP, A.RECORD, *ends_mute)
+
+    if event is Input.TRIP:
+        if state is S.COLLISION:
+            return _t(state)
+        if state is S.MUTED:
+            return _t(state, A.RECORD)  # a planned contact: no stop, but on record
+        if observe:
+            return _t(state, A.SEND_STOP, A.RECORD)  # SEND_STOP is suppressed by the daemon
+        return _t(S.COLLISION, A.SEND_STOP, A.RECORD)
+
+    if event in _SAMPLE_STATE:
+        if state in _RUNNING:
+            return _t(_SAMPLE_STATE[event])
+        return _t(state)  # latched or muted: samples do not change the state
+
+    if event is Input.RESET:
+        if state in _LATCHED:
+            return _t(S.IDLE, A.CLEAR_STOP, A.RESTART_DETECTOR)
+        return _t(state, A.CLEAR_STOP)
+
+    if event is Input.MUTE:
+        if state in _RUNNING:
+            return _t(S.MUTED, A.START_MUTE)
+        return _t(state, A.REFUSE)
+
+    if event in (Input.UNMUTE, Input.MUTE_EXPIRED):
+        if state is S.MUTED:
+            return _t(S.IDLE, A.END_MUTE)
+        if event is Input.UNMUTE and state in _LATCHED:
+            return _t(state, A.REFUSE)
+        return _t(state)
+
+    if event is Input.ADAPT_REQ:
+        if state in (S.IDLE, S.MONITORING):
+            return _t(state, A.APPLY_ADAPT)
+        return _t(state, A.REFUSE)
+
+    if event is Input.PROFILE:
+        if state is S.LEARNING:
+            return _t(state, A.REFUSE)
+        return _t(state, A.APPLY_PROFILE)
+
+    if event is Input.READY:
+        return _t(state)
+    raise AssertionError(f"unhandled input {event}")  # pragma: no cover

@@ -1,0 +1,196 @@
+"""Atomic per-profile state of the learned sensitivity (``STATE_DIR/profile-N.json``).
+
+Each file holds the detector's :class:`~vcs_edge.detector.DetectorState` (Coll_bias, Coll_ident,
+adaptation time per joint) and the config hash it was learned with. Writes are atomic: a temp
+file in the same directory, fsync, rename, fsync of the directory. Loading never raises:
+
+* a file that does not parse is moved aside as ``*.corrupt`` and the profile starts from
+  Coll_bias0;
+* a file of another config (hash differs) is moved aside as ``*.<hash>.stale`` (kept, not
+  loaded);
+* a state saved during a learning (``learning_interrupted``) holds the state applied before that
+  learning: it is loaded, and the interruption is reported (the learning is not resumed).
+
+``daemon.json`` holds the active profile.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vcs_edge import __version__
+from vcs_edge.detector import DetectorState
+
+log = logging.getLogger(__name__)
+
+FORMAT = 1
+
+
+@dataclass
+class LoadReport:
+    states: dict[int, DetectorState] = field(default_factory=dict)
+    active_profile: int = 0
+    interrupted: list[int] = field(default_factory=list)
+    corrupt: list[Path] = field(default_factory=list)
+    stale: list[Path] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a crash leaves either the old or the new file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    dfd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+def _move_aside(path: Path, suffix: str) -> Path:
+    target = path.with_name(path.name + suffix)
+    n = 1
+    while target.exists():
+        target = path.with_name(f"{path.name}{suffix}.{n}")
+        n += 1
+    os.replace(path, target)
+    return target
+
+
+class StateStore:
+    def __init__(self, directory: Path, config_hash: str, n_joints: int) -> None:
+        self.dir = Path(directory)
+        self.config_hash = config_hash
+        self.n_joints = n_joints
+        self.saves = 0
+        self.failures = 0
+
+    def profile_path(self, profile: int) -> Path:
+        return self.dir / f"profile-{profile}.json"
+
+    @property
+    def daemon_path(self) -> Path:
+        return self.dir / "daemon.json"
+
+    # --- save ------------------------------------------------------------------------------
+
+    def save(self, profile: int, state: DetectorState, wall_time: float) -> bool:
+        doc = {
+            "format": FORMAT,
+            "version": __version__,
+            "config_hash": self.config_hash,
+            "n_joints": self.n_joints,
+            "profile": profile,
+            "saved_at": wall_time,
+            "state": state.as_dict(),
+        }
+        return self._write(self.profile_path(profile), doc)
+
+    def save_active(self, profile: int) -> bool:
+        return self._write(self.daemon_path, {"format": FORMAT, "active_profile": profile})
+
+    def _write(self, path: Path, doc: dict[str, Any]) -> bool:
+        try:
+            atomic_write(path, (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode())
+        except OSError as exc:
+            self.failures += 1
+            log.error("cannot write state file %s: %s", path, exc)
+            return False
+        self.saves += 1
+        return True
+
+    # --- load ------------------------------------------------------------------------------
+
+    def load(self, n_profiles: int) -> LoadReport:
+        report = LoadReport()
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            report.errors.append(f"state directory {self.dir}: {exc}")
+            log.error("state directory %s unusable: %s; starting from Coll_bias0", self.dir, exc)
+            return report
+        for profile in range(n_profiles):
+            path = self.profile_path(profile)
+            if path.exists():
+                self._load_profile(path, profile, report)
+        report.active_profile = self._load_active(n_profiles, report)
+        return report
+
+    def _load_profile(self, path: Path, profile: int, report: LoadReport) -> None:
+        try:
+            doc = json.loads(path.read_bytes())
+            if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+                raise ValueError("not a vcs-edge state file of format 1")
+            if doc.get("config_hash") != self.config_hash:
+                old = str(doc.get("config_hash"))[:16]
+                moved = _move_aside(path, f".{old}.stale")
+                report.stale.append(moved)
+                log.warning(
+                    "state of profile %d was learned with another config (hash %s, now %s); "
+                    "kept as %s, starting from Coll_bias0",
+                    profile,
+                    old,
+                    self.config_hash,
+                    moved.name,
+                )
+                return
+            state = DetectorState.from_dict(doc["state"])
+            if len(state.joints) != self.n_joints or doc.get("profile") != profile:
+                raise ValueError("joint count or profile does not match")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            try:
+                moved = _move_aside(path, ".corrupt")
+            except OSError as exc2:
+                report.errors.append(f"{path}: {exc2}")
+                log.error("corrupt state file %s cannot be moved aside: %s", path, exc2)
+                return
+            report.corrupt.append(moved)
+            log.error(
+                "corrupt state file %s (%s); moved to %s, profile %d starts from Coll_bias0",
+                path,
+                exc,
+                moved.name,
+                profile,
+            )
+            return
+        if state.learning_interrupted:
+            report.interrupted.append(profile)
+            log.warning(
+                "profile %d: a learning phase was cut off (crash or stop); it is not resumed, "
+                "the state applied before it is loaded",
+                profile,
+            )
+        report.states[profile] = state
+
+    def _load_active(self, n_profiles: int, report: LoadReport) -> int:
+        path = self.daemon_path
+        if not path.exists():
+            return 0
+        try:
+            doc = json.loads(path.read_bytes())
+            profile = doc["active_profile"]
+            if not isinstance(profile, int) or not 0 <= profile < n_profiles:
+                raise ValueError(f"active_profile {profile!r} out of range")
+            return profile
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            with contextlib.suppress(OSError):
+                report.corrupt.append(_move_aside(path, ".corrupt"))
+            log.error("corrupt %s (%s); profile 0 is active", path, exc)
+            return 0

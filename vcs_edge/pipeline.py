@@ -1,0 +1,114 @@
+"""Frames -> pairing -> detector: the one path shared by the daemon and CAN-log replay.
+
+Pure logic, no I/O and no clock (times come from the frame timestamps). The daemon adds the
+state machine, the stop frame and the timers around it (:mod:`vcs_edge.daemon`); the CAN-log
+replay (:mod:`vcs_edge.replay.canlog`) feeds recorded frames through the same object.
+
+Arming: the controller's ``armed`` signal says whether the drives are on. Unarmed samples are
+not given to the detector (drives off is not a work cycle: it must not be learned), and each
+arming restarts the detector's signal chain so that the warm-up of Remark 2 follows it.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import can
+
+from vcs_edge.detector import Decision, Detector, DetectorParams
+from vcs_edge.detector.events import EventMerger
+from vcs_edge.frames import Codec, FrameRejected, Pairer, PairingConfig, RejectReason, Sample
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """One completed control cycle: the paired ``sample`` and the detector's ``decision``
+    (``None`` while the robot is not armed). ``armed_edge``: this sample is the first armed one
+    after start, a disarm or an input loss (the detector was restarted)."""
+
+    sample: Sample
+    decision: Decision | None
+    armed_edge: bool = False
+
+
+class Pipeline:
+    """Feed every received frame to :meth:`feed`; it returns a :class:`Step` per complete cycle.
+
+    Rejected frames (unknown ID, wrong DLC, out of range, ...) are counted by reason in
+    :attr:`rejected` and never raise; :attr:`last_reject` holds the latest, for rate-limited
+    logging.
+    """
+
+    def __init__(
+        self,
+        codec: Codec,
+        params: DetectorParams,
+        pairing: PairingConfig | None = None,
+        *,
+        detector: Detector | None = None,
+    ) -> None:
+        self.codec = codec
+        self.pairer = Pairer(codec.layout, pairing)
+        self.detector = detector or Detector(codec.layout.n_joints, params)
+        self.n_joints = codec.layout.n_joints
+        self.frames = 0
+        self.rejected: Counter[RejectReason] = Counter()
+        self.rejected_total = 0
+        self.last_reject: FrameRejected | None = None
+        self.armed = False
+        self._adapt_pending = False
+
+    @classmethod
+    def from_config(cls, config: object) -> Pipeline:
+        """Build from a :class:`~vcs_edge.config.RobotConfig`."""
+        from vcs_edge.config import RobotConfig
+
+        assert isinstance(config, RobotConfig)
+        return cls(config.codec(), config.detector, config.pairing)
+
+    def request_adapt(self) -> None:
+        """The paper's AdaptReq: passed to the detector with the next armed sample."""
+        self._adapt_pending = True
+
+    def restart(self) -> None:
+        """Treat the next armed sample as an arming (restart the chain, warm up again)."""
+        self.armed = False
+
+    def input_lost(self) -> None:
+        """Forget open cycles and arming after an input loss."""
+        self.pairer.flush()
+        self.armed = False
+
+    def feed(self, msg: can.Message) -> Step | None:
+        self.frames += 1
+        try:
+            part = self.codec.decode(msg)
+        except FrameRejected as exc:
+            self.rejected[exc.reason] += 1
+            self.rejected_total += 1
+            self.last_reject = exc
+            return None
+        sample = self.pairer.push(part)
+        if sample is None:
+            return None
+        return self.step(sample)
+
+    def step(self, sample: Sample) -> Step:
+        """Run one paired sample (also used by replays that pair elsewhere)."""
+        if not sample.armed:
+            self.armed = False
+            return Step(sample, None, False)
+        edge = not self.armed
+        if edge:
+            self.detector.restart()
+            self.armed = True
+        adapt = self._adapt_pending
+        self._adapt_pending = False
+        decision = self.detector.step_values(
+            sample.t, sample.measured, sample.feedforward, adapt, sample.cycle_start
+        )
+        return Step(sample, decision, edge)
+
+
+__all__ = ["EventMerger", "Pipeline", "Step"]  # EventMerger: the one merge rule (detector.events)

@@ -1,0 +1,240 @@
+"""Replay of recorded CAN traffic through the daemon's own decode -> pair -> detect path.
+
+Reads python-can log formats (``.log`` candump, ``.asc``, ``.blf``, ``.trc``, and python-can's
+CSV with ``fmt="csv"``) and feeds every frame to a :class:`~vcs_edge.pipeline.Pipeline`, as the
+daemon does. Valid ADAPT_REQ command frames in the log are applied (E2E-checked like the
+daemon); the other commands (RESET, MUTE, ...) act on the daemon's state machine and are
+ignored here. Unarmed samples are not given to the detector, and each arming restarts its
+signal chain, exactly as in the daemon. Times are the frame timestamps as recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+
+from vcs_edge.config import RobotConfig
+from vcs_edge.detector import DetectorParams, DetectorState
+from vcs_edge.detector.events import EventMerger
+from vcs_edge.errors import InputError
+from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
+from vcs_edge.pipeline import Pipeline, Step
+
+FORMATS = ("log", "asc", "blf", "trc", "csv")
+
+
+@dataclass(frozen=True, slots=True)
+class CanLogSummary:
+    samples: int
+    duration_s: float
+    collisions: int
+    rejected_samples: int
+    frames: int
+    rejected_frames: int
+    incomplete_cycles: int
+    unarmed_samples: int
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "event": "summary",
+            "samples": self.samples,
+            "duration_s": self.duration_s,
+            "collisions": self.collisions,
+            "rejected_samples": self.rejected_samples,
+            "frames": self.frames,
+            "rejected_frames": self.rejected_frames,
+            "incomplete_cycles": self.incomplete_cycles,
+            "unarmed_samples": self.unarmed_samples,
+        }
+
+
+def _reader(path: Path, fmt: str | None) -> Any:
+    if fmt is None:
+        suffix = path.suffix.lower().lstrip(".")
+        if suffix not in FORMATS:
+            raise InputError(
+                f"unknown CAN log suffix .{suffix}; expected one of .log, .asc, .blf, .trc "
+                "(python-can CSV: --format can-csv)",
+                path=str(path),
+            )
+        fmt = suffix
+    if fmt not in FORMATS:
+        raise InputError(f"unknown CAN log format {fmt!r}", path=str(path))
+    readers = {
+        "log": can.CanutilsLogReader,
+        "asc": can.ASCReader,
+        "blf": can.BLFReader,
+        "trc": can.TRCReader,
+        "csv": can.CSVReader,
+    }
+    try:
+        return readers[fmt](str(path))
+    except FileNotFoundError:
+        raise InputError("file not found", path=str(path)) from None
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read as {fmt}: {exc}", path=str(path)) from None
+
+
+def iter_can_log(
+    path: str | Path,
+    config: RobotConfig,
+    *,
+    params: DetectorParams | None = None,
+    fmt: str | None = None,
+    pipeline: Pipeline | None = None,
+) -> Iterator[Step]:
+    """Every completed cycle of the log as a :class:`Step` (``decision`` is ``None`` while the
+    robot is not armed). ``pipeline`` may be passed to inspect its counters afterwards."""
+    path = Path(path)
+    pipe = pipeline or Pipeline(config.codec(), params or config.detector, config.pairing)
+    protocol = config.protocol_frames()
+    validator = CommandValidator(
+        protocol,
+        max_delta=config.protocol.command_max_delta,
+        n_profiles=config.protocol.n_profiles,
+    )
+    cmd_key = (protocol.command.frame_id, protocol.command.is_extended)
+    own = {(f.frame_id, f.is_extended) for f in (protocol.stop, protocol.status, protocol.counters)}
+    reader = _reader(path, fmt)
+    count = 0
+    try:
+        for msg in reader:
+            count += 1
+            if msg.is_error_frame:
+                continue
+            key = (msg.arbitration_id, msg.is_extended_id)
+            if key == cmd_key:
+                try:
+                    if validator.validate(msg).code is CommandCode.ADAPT_REQ:
+                        pipe.request_adapt()
+                except FrameRejected:
+                    pass
+                continue
+            if key in own:
+                continue  # the daemon's own frames in a bus log
+            step = pipe.feed(msg)
+            if step is not None:
+                yield step
+    except (ValueError, IndexError, KeyError, UnicodeDecodeError) as exc:
+        raise InputError(f"malformed CAN log after {count} frames: {exc}", path=str(path)) from None
+    finally:
+        stop = getattr(reader, "stop", None)
+        if stop is not None:
+            stop()
+
+
+def _load_state(state_path: str | None, pipeline: Pipeline) -> None:
+    if not state_path or not os.path.exists(state_path):
+        return
+    try:
+        with open(state_path, encoding="utf-8") as f:
+            doc = json.load(f)
+        if isinstance(doc, dict) and "state" in doc and "joints" not in doc:
+            doc = doc["state"]  # a daemon profile file
+        pipeline.detector.restore_state(DetectorState.from_dict(doc))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"not a valid state file: {exc}", path=state_path) from None
+
+
+def _save_state(state_path: str, state: DetectorState) -> None:
+    folder = os.path.dirname(os.path.abspath(state_path))
+    fd, tmp = tempfile.mkstemp(prefix=".state-", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(state.as_dict(), f, indent=1)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, state_path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def replay_can_log(
+    path: str | Path,
+    config: RobotConfig,
+    *,
+    params: DetectorParams | None = None,
+    fmt: str | None = None,
+    rearm_s: float = 0.5,
+    adapt_at: float | None = None,
+    state_path: str | None = None,
+    emit: Callable[[dict[str, object]], None] | None = None,
+) -> int:
+    """Replay a CAN log: ``emit`` gets one JSON-ready dict per collision event
+    (``{"event": "collision", "t", "joints", "residue", "threshold"}``) and the summary last;
+    without ``emit`` a human summary is printed. Returns the exit code (0)."""
+    pipe = Pipeline(config.codec(), params or config.detector, config.pairing)
+    _load_state(state_path, pipe)
+    merger = EventMerger(rearm_s)
+    events: list[dict[str, object]] = []
+    samples = unarmed = collisions = 0
+    t_first: float | None = None
+    t_last = -math.inf
+    rejected_before = pipe.detector.counters.rejected
+    pending_adapt = adapt_at is not None
+    for step in iter_can_log(path, config, params=params, fmt=fmt, pipeline=pipe):
+        d = step.decision
+        if d is None:
+            unarmed += 1
+            continue
+        samples += 1
+        t_last = d.t
+        if t_first is None:
+            t_first = d.t
+        if pending_adapt and adapt_at is not None and d.t >= adapt_at:
+            pipe.request_adapt()  # taken with the next armed sample
+            pending_adapt = False
+        if merger.feed(d):
+            collisions += 1
+            event: dict[str, object] = {
+                "event": "collision",
+                "t": d.t,
+                "joints": list(d.joints),
+                "residue": list(d.residue),
+                "threshold": list(d.s_coll),
+            }
+            if emit is not None:
+                emit(event)
+            else:
+                events.append(event)
+    stats = pipe.pairer.stats()
+    summary = CanLogSummary(
+        samples=samples,
+        duration_s=(t_last - t_first) if t_first is not None else 0.0,
+        collisions=collisions,
+        rejected_samples=pipe.detector.counters.rejected - rejected_before,
+        frames=pipe.frames,
+        rejected_frames=pipe.rejected_total,
+        incomplete_cycles=stats.incomplete + stats.missed,
+        unarmed_samples=unarmed,
+    )
+    if state_path:
+        _save_state(state_path, pipe.detector.export_state())
+    if emit is not None:
+        emit(summary.as_json())
+        return 0
+    print(
+        f"{path}: {summary.frames} frames ({summary.rejected_frames} rejected, "
+        f"{summary.incomplete_cycles} incomplete cycles), {samples} armed samples over "
+        f"{summary.duration_s:.3f} s, {summary.rejected_samples} rejected"
+    )
+    if not events:
+        print("no collision detected")
+    for e in events:
+        joints = ", ".join(str(j) for j in e["joints"])  # type: ignore[attr-defined]
+        print(f"  collision at t = {e['t']:.4f} s on joint(s) {joints}")
+    det = pipe.detector
+    print(
+        f"{collisions} collision event(s); sensitivity {det.sensitivity.name}, "
+        f"bias generation {det.bias_generation}"
+    )
+    return 0
