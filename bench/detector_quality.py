@@ -103,8 +103,11 @@ def evaluate(params: DetectorParams, rates: tuple[float, ...], seeds: int, peaks
         jobs += [("clean", rate, s, "", 0.0, params) for s in range(seeds)]
         jobs += [("collision", rate, 100 + s, ph, pk, params)
                  for s in range(seeds) for ph in PHASES for pk in peaks]
-    with ProcessPoolExecutor(workers) as pool:
-        results = list(pool.map(_job, jobs))
+    if workers <= 1:
+        results = [_job(job) for job in jobs]
+    else:
+        with ProcessPoolExecutor(workers) as pool:
+            results = list(pool.map(_job, jobs))
     report: dict[str, Any] = {}
     for rate in rates:
         clean = [r for r in results if r["rate"] == rate and r["kind"] == "clean"]
@@ -197,12 +200,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="default")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--rates", default=None, help="sample rates in Hz, comma separated")
+    ap.add_argument("--peaks", default=None, help="collision peaks in A, comma separated")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     params = preset(args.preset).updated(_parse_set(args.set))
     seeds = 2 if args.quick else args.seeds
     rates = (1000.0,) if args.quick else (100.0, 1000.0)
     peaks = (1.0,) if args.quick else (0.6, 1.2)
+    if args.rates:
+        rates = tuple(float(r) for r in args.rates.split(","))
+    if args.peaks:
+        peaks = tuple(float(r) for r in args.peaks.split(","))
     report = evaluate(params, rates, seeds, peaks)
     if args.json:
         print(json.dumps(report))

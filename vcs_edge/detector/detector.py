@@ -41,7 +41,8 @@ if TYPE_CHECKING:
     import numpy.typing as npt
 
 MAX_JOINTS = 12
-_isfinite = math.isfinite
+MAX_ABS_CURRENT_A = 1.0e4
+"""A larger |current| is not a drive's: the sample is rejected (it would overflow the filters)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,9 +138,12 @@ class DetectorState:
                     adapting=bool(j["adapting"]), learned=bool(j["learned"]), **values
                 )
             )
+        generation = int(data["bias_generation"])
+        if generation < 0:
+            raise ValueError(f"bias_generation = {generation} is negative")
         return cls(
             joints=tuple(joints),
-            bias_generation=int(data["bias_generation"]),
+            bias_generation=generation,
             learning_interrupted=bool(data.get("learning_interrupted", False)),
         )
 
@@ -174,7 +178,9 @@ class _Joint:
         self.filt_i = CascadeLowPass(p.filter_cutoff_hz, p.filter_order)
         self.filt_m = CascadeLowPass(p.filter_cutoff_hz, p.filter_order)
         self.monitor = MotionMonitor(p.noise_k, p.impulse_k, p.noise_clip_k, p.noise_floor_aps)
-        self.estimator = ModelErrorEstimator(p.ts_s, p.delta, p.steady_window_s)
+        self.estimator = ModelErrorEstimator(
+            p.ts_s, p.delta, p.steady_window_s, p.unsteady_buffer_s
+        )
         self.bias = BiasEstimator(coll_bias0, p.tau_a_s, p.confirm_s)
         self.reset_chain()
 
@@ -209,6 +215,7 @@ class Detector:
         self._last_dt = -1.0
         self._gain = 0.0
         self._noise_w = 0.0
+        self._inv_dt = 0.0
         self._t_last: float | None = None
         self._warm_until = 0.0
         # sensitivity FSM
@@ -334,13 +341,14 @@ class Detector:
     ) -> Decision:
         n = self.n_joints
         # Bad input never enters the state.
-        if len(measured) != n or len(model) != n or not _isfinite(t):
+        if len(measured) != n or len(model) != n or not -math.inf < t < math.inf:
             return self._reject(t)
+        # NaN fails both comparisons; inf and absurd values fail the bound.
         for v in measured:
-            if not _isfinite(v):
+            if not -MAX_ABS_CURRENT_A <= v <= MAX_ABS_CURRENT_A:
                 return self._reject(t)
         for v in model:
-            if not _isfinite(v):
+            if not -MAX_ABS_CURRENT_A <= v <= MAX_ABS_CURRENT_A:
                 return self._reject(t)
         t_last = self._t_last
         if t_last is not None and t <= t_last:
@@ -361,12 +369,15 @@ class Detector:
                 joint.filt_m.reset(model[j])
             self._warm_until = t + p.warmup_s
             dt = 0.0
+            inv_dt = 0.0
         else:
             dt = t - t_last  # type: ignore[operator]
             if dt != self._last_dt:
                 self._last_dt = dt
                 self._gain = section_gain(self._omega, dt)
                 self._noise_w = 1.0 - math.exp(-dt / p.noise_tau_s)
+                self._inv_dt = 1.0 / dt
+            inv_dt = self._inv_dt
         self._t_last = t
         warming = t < self._warm_until
 
@@ -409,10 +420,10 @@ class Detector:
             r = i_f - m_f if filtered else measured[j] - model[j]  # eq. 1
             abs_r = r if r >= 0.0 else -r
             # 2. motion FSM and its noise bounds
-            d_i = fi.derivative()
-            d_m = fm.derivative()
+            d_i = fi.derivative(inv_dt)
+            d_m = fm.derivative(inv_dt)
             state = joint.monitor.update(
-                d_i, d_m, fm.second_derivative(), steady_didm, steady_ddidm, sync_ratio
+                d_i, d_m, fm.second_derivative(inv_dt), steady_didm, steady_ddidm, sync_ratio
             )
             frozen = joint.frozen
             if not (frozen or start) and (
@@ -432,7 +443,10 @@ class Detector:
             m_err = estimator.estimate
             # 4. bias-estimation block and thresholds
             bias = joint.bias
-            s_ident = bias.update(t, dt, abs_r, m_err, learn_bias and not frozen)  # eqs. 12–16
+            # eqs. 12–16; the parallel test is "defined as in (3)", so it too skips MOVING
+            s_ident = bias.update(
+                t, dt, abs_r, m_err, learn_bias and not frozen and state is not MOVING
+            )
             b = bias.coll_bias
             if guard and bias.learned and bias.committed > b:
                 b = bias.committed  # D6: S_coll never below the committed S_ident
@@ -496,6 +510,8 @@ class Detector:
         p = self.params
         state = self.sensitivity
         done = False
+        if state is SensitivityState.INIT and cycle_start:
+            self._learn_markers += 1
         if state is SensitivityState.LEARNING:
             if cycle_start:
                 self._learn_markers += 1

@@ -12,16 +12,21 @@ the last residue before it, sampled every Ts. A steady interval longer than ``wi
 eq. 7, seeded with its own current value, so that a joint that never leaves STEADY forgets old
 maxima instead of converging to "max |R| since start" (D4).
 
-Unsteady states (eqs. 9–11): ``δ·est_err + (1 − δ)·err_us`` with est_err = ERR_us + 3·σ.
+Unsteady states (eqs. 9–11): ``δ·est_err + (1 − δ)·err_us`` with est_err = ERR_us + 3·σ. The
+paper computes est_err "on a predefined number of residue samples, saved in a buffer": here the
+buffer holds the last ``buffer_s`` seconds of the unsteady interval (inf: the whole interval).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 
 class ModelErrorEstimator:
     __slots__ = (
+        "buffer",
+        "buffer_s",
         "delta",
         "err_ss_max",
         "err_us",
@@ -40,10 +45,13 @@ class ModelErrorEstimator:
         "window_s",
     )
 
-    def __init__(self, ts_s: float, delta: float, window_s: float) -> None:
+    def __init__(self, ts_s: float, delta: float, window_s: float, buffer_s: float) -> None:
         self.ts = ts_s
         self.delta = delta
         self.window_s = window_s
+        self.buffer_s = buffer_s
+        # (t, err_us, (ERR_us − err_us)²) of the unsteady samples inside the buffer (eqs. 10–11)
+        self.buffer: deque[tuple[float, float, float]] = deque()
         self.reset()
 
     def reset(self) -> None:
@@ -76,6 +84,7 @@ class ModelErrorEstimator:
         self.n_us = 0
         self.sum_us = 0.0
         self.sum_us_sq = 0.0
+        self.buffer.clear()
 
     def ingest(self, t: float, abs_r: float, steady: bool) -> float:
         """Feed one sample; returns the current m̂err."""
@@ -102,11 +111,22 @@ class ModelErrorEstimator:
         else:
             if abs_r > self.err_us:
                 self.err_us = abs_r  # err_us: running maximum of |R| in the unsteady interval
+            err = self.err_us
+            buf = self.buffer
+            horizon = t - self.buffer_s
+            while buf and buf[0][0] <= horizon:  # the oldest samples leave the buffer
+                _, old_err, old_sq = buf.popleft()
+                self.n_us -= 1
+                self.sum_us -= old_err
+                self.sum_us_sq -= old_sq
             self.n_us += 1
-            self.sum_us += self.err_us
-            mean_err = self.sum_us / self.n_us  # eq. 11: ERR_us
-            dev = mean_err - self.err_us
-            self.sum_us_sq += dev * dev
-            est_err = mean_err + 3.0 * math.sqrt(self.sum_us_sq / self.n_us)  # eq. 10
+            self.sum_us += err
+            mean_err = self.sum_us / self.n_us  # eq. 11: ERR_us over the buffer
+            dev = mean_err - err
+            sq = dev * dev
+            self.sum_us_sq += sq
+            buf.append((t, err, sq))
+            var = self.sum_us_sq / self.n_us
+            est_err = mean_err + 3.0 * math.sqrt(var if var > 0.0 else 0.0)  # eq. 10
             self.estimate = self.delta * est_err + (1.0 - self.delta) * self.err_us  # eq. 9
         return self.estimate

@@ -64,6 +64,8 @@ class DetectorParams:
     """Eq. 8: sampling time of the steady-state estimate (paper: 0.2 s)."""
     delta: float = 0.5
     """Eq. 9: weight of est_err against err_us (paper: 0.5)."""
+    unsteady_buffer_s: float = 1.0
+    """Eqs. 10–11 run on the residue samples of the last this-many seconds of the unsteady state."""
     estimator_delay_s: float = 0.06
     """The m̂err block sees R delayed by this, so a collision's fast rise stands out. 0 = paper."""
     steady_window_s: float = 4.0
@@ -218,7 +220,7 @@ def _validate(p: DetectorParams) -> None:
         "warmup_s",
         allow_zero=True,
     )
-    _positive(p, "steady_window_s")
+    _positive(p, "steady_window_s", "unsteady_buffer_s")
     if not isinstance(p.filter_order, int) or not 1 <= p.filter_order <= 4:
         raise ConfigError(f"expected an integer 1..4, got {p.filter_order!r}", key="filter_order")
     if not 0.0 <= p.delta <= 1.0:

@@ -113,8 +113,12 @@ class BiasEstimator:
         self.adapting = False
 
     def service_set(self) -> None:
-        """Set: apply Coll_ident^(0) at once (eq. 15: Coll0 = Coll_ident^(0))."""
-        c0 = self.pending  # pending ≥ committed; learning ends with what it saw
+        """Set: apply Coll_ident^(0) at once (eq. 15: Coll0 = Coll_ident^(0)).
+
+        The committed value is applied; a rise still pending (the last ``confirm_s`` of the
+        learning) commits later through eq. 16 like any other, or is rolled back by a trip.
+        """
+        c0 = self.committed
         self.committed = c0
         self.coll0 = c0  # eq. 15
         self.target = c0
