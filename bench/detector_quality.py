@@ -53,29 +53,22 @@ def _events(t: np.ndarray, trips: np.ndarray, rearm_s: float = 0.5) -> list[floa
 
 
 def _score(run: SyntheticRun, trips: np.ndarray, t_from: float) -> dict[str, Any]:
+    return _score_times(run.t, run.collisions, trips, t_from)
+
+
+def _score_times(t: np.ndarray, collisions: Any, trips: np.ndarray,
+                 t_from: float) -> dict[str, Any]:
     """False alarms outside collision windows and the detection delay of each collision."""
-    t = run.t
     valid = t >= t_from
     in_window = np.zeros(len(t), dtype=bool)
     delays: list[float | None] = []
-    for c in run.collisions:
+    for c in collisions:
         w = (t >= c.t0) & (t < c.t0 + WINDOW_S)
         in_window |= (t >= c.t0 - 0.05) & (t < c.t0 + c.hold_s + 1.0)
         hit = np.flatnonzero(trips & w)
         delays.append(float(t[hit[0]] - c.t0) if len(hit) else None)
     fa = _events(t, trips & valid & ~in_window)
     return {"false_alarms": len(fa), "fa_times": fa[:5], "delays": delays}
-
-
-def _constant_thresholds(clean_runs: list[SyntheticRun], params: DetectorParams) -> np.ndarray:
-    thr = None
-    for run in clean_runs:
-        res = _run_detector(run, params, adaptive=False)
-        valid = run.t >= WARMUP_S
-        m = np.abs(res.residue[valid]).max(axis=0)
-        thr = m if thr is None else np.maximum(thr, m)
-    assert thr is not None
-    return thr * 1.0001
 
 
 def _job(args: tuple[str, float, int, str, float, DetectorParams]) -> dict[str, Any]:
@@ -92,7 +85,9 @@ def _job(args: tuple[str, float, int, str, float, DetectorParams]) -> dict[str, 
         res = _run_detector(run, params, adaptive)
         out[mode] = _score(run, res.collision.any(axis=1), WARMUP_S)
         out[mode]["final_bias"] = res.coll_bias[-1].round(3).tolist()
-    out["abs_r"] = np.abs(_run_detector(run, params, False).residue).tolist() if kind else None
+    out["abs_r"] = np.abs(_run_detector(run, params, False).residue)
+    out["t"] = run.t
+    out["collisions"] = run.collisions
     return out
 
 
@@ -113,16 +108,13 @@ def evaluate(params: DetectorParams, rates: tuple[float, ...], seeds: int, peaks
         clean = [r for r in results if r["rate"] == rate and r["kind"] == "clean"]
         coll = [r for r in results if r["rate"] == rate and r["kind"] == "collision"]
         # constant baseline, tuned in-sample on the clean runs of this rate
-        thr = np.max([np.max(np.array(r["abs_r"])[int(WARMUP_S * rate):], axis=0)
+        thr = np.max([np.max(r["abs_r"][int(WARMUP_S * rate):], axis=0)
                       for r in clean], axis=0) * 1.0001
         const_delays: dict[tuple[str, float], list[float | None]] = {}
         for r in coll:
-            run = make_run(rate_hz=rate, seed=r["seed"], duration_s=24.0,
-                           collisions=((r["phase"], (r["seed"] % 3 + (r["seed"] // 3) % 3),
-                                        r["peak"]),))
-            trips = (np.array(r["abs_r"]) > thr).any(axis=1)
+            trips = (r["abs_r"] > thr).any(axis=1)
             const_delays.setdefault((r["phase"], r["peak"]), []).extend(
-                _score(run, trips, WARMUP_S)["delays"])
+                _score_times(r["t"], r["collisions"], trips, WARMUP_S)["delays"])
         rate_rep: dict[str, Any] = {}
         for mode in ("basic", "adaptive"):
             rate_rep[f"fa_{mode}_clean"] = sum(r[mode]["false_alarms"] for r in clean)

@@ -84,6 +84,25 @@ def _profile(t: np.ndarray, amplitude: float, offset: float) -> tuple[np.ndarray
     return q, qd, qdd
 
 
+def _first_order_lag(x: np.ndarray, a: float, block: int = 256) -> np.ndarray:
+    """y[k] = y[k−1] + a·(x[k] − y[k−1]), y[−1] = x[0], column-wise, in closed form per block.
+
+    Within a block of m samples, y[k0+m] = r^(m+1)·y[k0−1] + a·Σ_i r^(m−i)·x[k0+i] with
+    r = 1 − a; blocks keep r^(−i) far from overflow.
+    """
+    r = 1.0 - a
+    out = np.empty_like(x)
+    prev = x[0].copy()
+    steps = np.arange(block)
+    for k0 in range(0, len(x), block):
+        chunk = x[k0 : k0 + block]
+        m = steps[: len(chunk), None]
+        weighted = np.cumsum(chunk * r ** (-m), axis=0)
+        out[k0 : k0 + len(chunk)] = r ** (m + 1) * prev + a * r**m * weighted
+        prev = out[k0 + len(chunk) - 1]
+    return out
+
+
 def _phase_times(qdd: np.ndarray, t: np.ndarray, t_min: float) -> dict[str, float]:
     """A candidate onset time for each phase of one joint, after ``t_min``."""
     mask = t >= t_min
@@ -192,12 +211,7 @@ def make_run(
     true = true + contact
 
     # Current loop: first-order lag of 2 ms on the base grid.
-    lag = 1.0 - np.exp(-(1.0 / BASE_RATE_HZ) / 0.002)
-    meas = np.empty_like(true)
-    acc = true[0].copy()
-    for k in range(len(tb)):
-        acc += lag * (true[k] - acc)
-        meas[k] = acc
+    meas = _first_order_lag(true, 1.0 - np.exp(-(1.0 / BASE_RATE_HZ) / 0.002))
 
     # Sample at the requested rate, with jitter on the time stamps.
     n = int(duration_s * rate_hz)

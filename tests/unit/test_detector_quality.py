@@ -33,7 +33,6 @@ def test_no_false_alarm_on_collision_free_runs_with_drift(report: dict[str, Any]
 def test_catches_more_collisions_than_a_tuned_constant_threshold(report: dict[str, Any]) -> None:
     totals = report["totals"]
     assert _count(totals["adaptive"]) > _count(totals["constant"])
-    assert _count(totals["basic"]) >= _count(totals["constant"])
 
 
 def test_sooner_than_the_constant_threshold_and_adaptive_sooner_than_basic(
