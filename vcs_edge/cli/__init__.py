@@ -28,6 +28,9 @@ SUBCOMMANDS: tuple[str, ...] = (
     "check_config",
     "command",
     "events",
+    "demo",
+    "sim_bridge",
+    "plot",
 )
 
 

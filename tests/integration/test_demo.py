@@ -1,0 +1,114 @@
+"""``vcs-edge demo`` in-process: the simulator and the daemon in lock-step on the virtual bus.
+
+The run learns over three free cycles, hits the box, and ends in a stop frame after the first
+contact; its bytes are checked against docs/protocol.md by hand.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("mujoco")
+
+from vcs_edge.cli import main
+from vcs_edge.daemon import read_meta
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _crc8_sae_j1850(data: bytes) -> int:
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def _demo(argv: list[str]) -> tuple[int, list[dict]]:
+    buffer = io.StringIO()
+    with redirect_stdout(buffer):
+        code = main(["demo", "--json", *argv])
+    return code, [json.loads(line) for line in buffer.getvalue().splitlines() if line.strip()]
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, list[dict], Path]:
+    out = tmp_path_factory.mktemp("demo")
+    code, lines = _demo(["--out-dir", str(out)])
+    return code, lines, out
+
+
+def test_demo_learns_then_stops_the_arm_after_first_contact(demo_run) -> None:
+    code, lines, _ = demo_run
+    assert code == 0
+    kinds = [e["event"] for e in lines]
+    assert kinds == ["learning", "set", "contact", "stop", "demo"]
+    t = {e["event"]: e["t"] for e in lines[:-1]}
+    assert t["learning"] < 1.0  # ADAPT_REQ went out before the first cycle
+    assert 8.9 < t["set"] < t["contact"] < t["stop"]  # three 3-s cycles learned, then the box
+    summary = lines[-1]
+    assert summary["first_contact_t"] == t["contact"]
+    assert summary["stop_frame_t"] == t["stop"]
+    assert summary["detection_time_s"] == pytest.approx(t["stop"] - t["contact"], abs=1e-6)
+    assert 0 < summary["detection_time_s"] < 0.1
+    assert summary["joints"] and all(1 <= j <= 6 for j in summary["joints"])
+
+
+def test_demo_stop_frame_bytes_are_valid(demo_run) -> None:
+    _, lines, _ = demo_run
+    stop = next(e for e in lines if e["event"] == "stop")
+    data = bytes.fromhex(stop["data"])
+    assert stop["frame_id"] == 0x080 and len(data) == 5
+    assert data[0] == _crc8_sae_j1850(bytes([0x01, 0x5C]) + data[1:])  # data ID 0x5C01
+    assert data[1] & 0x0F == stop["counter"] and data[1] >> 4 == 0  # first copy
+    mask = data[2] | data[3] << 8
+    assert [j + 1 for j in range(16) if mask >> j & 1] == stop["joints"] == lines[-1]["joints"]
+    assert data[4] == 1 and stop["reason"] == "COLLISION"
+
+
+def test_demo_writes_the_event_file_and_its_plot_into_the_out_dir(demo_run) -> None:
+    _, lines, out = demo_run
+    summary = lines[-1]
+    event = Path(summary["event_file"])
+    assert event.parent == out / "events" and event.is_file()
+    meta = read_meta(event)
+    assert meta["kind"] == "collision" and meta["joints"] == summary["joints"]
+    assert meta["stop_sent"] is True
+    plot = Path(summary["plot"])
+    assert plot == out / "demo-event.png"
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 50_000
+    assert sorted(p.name for p in out.iterdir()) == ["demo-event.png", "events"]  # no state
+
+
+def test_demo_without_a_stop_exits_1(tmp_path: Path) -> None:
+    """An observe-mode config sends no stop frame: the demo says so and exits 1."""
+    config = tmp_path / "observe.yaml"
+    text = (ROOT / "vcs_edge" / "data" / "ns12.yaml").read_text()
+    config.write_text(
+        text.replace("mode: protect", "mode: observe").replace(
+            "dbc: vcs_edge.dbc", f"dbc: {ROOT / 'configs' / 'vcs_edge.dbc'}"
+        )
+    )
+    code, lines = _demo(
+        ["--config", str(config), "--rate", "250", "--no-plot", "--out-dir", str(tmp_path / "o")]
+    )
+    assert code == 1
+    assert lines[-1]["event"] == "demo"
+    assert lines[-1]["stop_frame_t"] is None and lines[-1]["detection_time_s"] is None
+    assert lines[-1]["first_contact_t"] is not None
+    assert "stop" not in [e["event"] for e in lines]
+
+
+@pytest.mark.parametrize("name", ["ns12.yaml", "vcs_edge.dbc"])
+def test_packaged_config_is_a_copy_of_configs(name: str) -> None:
+    """vcs_edge/data/ ships the demo's config for installs without the repository."""
+    packaged = ROOT / "vcs_edge" / "data" / name
+    assert packaged.read_bytes() == (ROOT / "configs" / name).read_bytes(), (
+        f"copy configs/{name} to vcs_edge/data/{name}"
+    )

@@ -1,0 +1,395 @@
+"""``vcs-edge demo``: the simulated arm and the edge daemon on python-can's virtual bus, in one
+process, in lock-step.
+
+Per control cycle: the simulator steps; the bridge sends the cycle's drive and feedforward frames
+onto the virtual bus; the daemon handles each frame in order (``now`` = simulated time) and polls
+its timers; the bridge reads any stop frame (CRC-checked) and brakes the simulated robot; a PLC
+on the same bus reads the daemon's status frames. Nothing depends on thread scheduling, so the
+outcome is the same on every run and machine.
+
+The run is the paper's left→right experiment (``paper-left-right-eos``): the PLC sends ADAPT_REQ
+as a command frame before the first cycle, the daemon learns its sensitivity over three
+collision-free work cycles, applies it (the set service), and in the fourth cycle the tool hits a
+15 kg cardboard box. See docs/demo.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import logging
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from vcs_edge.errors import ConfigError
+
+DEFAULT_SCENARIO = "paper-left-right-eos"
+DEFAULT_OUT_DIR = "vcs-edge-demo"
+PLOT_NAME = "demo-event.png"
+EXIT_NO_STOP = 1
+MAX_EVENT_WINDOW_S = 60.0  # the config's limit for events.pre_s
+
+_channels = itertools.count()
+
+Emit = Callable[[dict[str, Any]], None]
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "demo",
+        help="simulated arm + edge daemon on a virtual CAN bus: learn, collide, stop",
+        description=(
+            "Run the simulated NS 12-class arm and the vcs-edge daemon in one process on "
+            "python-can's virtual bus, in lock-step: the daemon learns its sensitivity over three "
+            "collision-free cycles (ADAPT_REQ sent as a command frame), then the arm hits a "
+            "cardboard box and the daemon's stop frame brakes it. Prints the timeline and writes "
+            "the event file and its plot. Exit 0 when a stop frame came back, 1 when none did."
+        ),
+    )
+    parser.add_argument(
+        "--config",
+        metavar="ROBOT.yaml",
+        help="robot config (default: the packaged ns12.yaml); its bus, state and event "
+        "directories are replaced by the demo's",
+    )
+    parser.add_argument("--scenario", default=DEFAULT_SCENARIO, help=f"preset ({DEFAULT_SCENARIO})")
+    parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (0)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (1000)")
+    parser.add_argument(
+        "--out-dir",
+        default=DEFAULT_OUT_DIR,
+        help=f"where the event file and the plot go (default ./{DEFAULT_OUT_DIR}/)",
+    )
+    parser.add_argument(
+        "--plot-out", metavar="PATH", help=f"the event plot (default OUT_DIR/{PLOT_NAME})"
+    )
+    parser.add_argument("--no-plot", action="store_true", help="do not draw the event plot")
+    parser.add_argument(
+        "--json", action="store_true", help="one JSON line per timeline event, then a summary"
+    )
+    parser.set_defaults(func=_demo)
+
+
+# --- the packaged config ---------------------------------------------------------------------
+
+
+@contextmanager
+def packaged_config() -> Iterator[Path]:
+    """The ns12.yaml (and its DBC) shipped in ``vcs_edge/data/``, as a file path."""
+    data = resources.files("vcs_edge") / "data"
+    with resources.as_file(data) as directory:
+        path = Path(directory) / "ns12.yaml"
+        if not path.is_file():
+            raise ConfigError("the packaged config is missing (reinstall vcs-edge)", path=str(path))
+        yield path
+
+
+# --- the run ---------------------------------------------------------------------------------
+
+
+@dataclass
+class DemoOutcome:
+    first_contact_t: float | None = None
+    stop_frame_t: float | None = None
+    detection_time_s: float | None = None
+    joints: list[int] = field(default_factory=list)
+    stop_data: bytes | None = None
+    event_file: Path | None = None
+    peak_force: float = 0.0
+    force_at_stop: float | None = None
+    cycles: int = 0
+    frames_sent: int = 0
+
+
+def run_demo(
+    config_path: Path,
+    *,
+    scenario: str = DEFAULT_SCENARIO,
+    seed: int = 0,
+    rate_hz: float = 1000.0,
+    out_dir: Path,
+    emit: Emit,
+) -> DemoOutcome:
+    """The lock-step run; ``emit`` gets each timeline event as it happens."""
+    import can
+
+    from vcs_edge.config import load_config
+    from vcs_edge.daemon import Daemon, IoWorker, iter_events, receive_filters
+    from vcs_edge.frames import (
+        Command,
+        CommandCode,
+        CommandResult,
+        FrameRejected,
+        SensitivityState,
+    )
+    from vcs_edge.sim.bridge import SimBridge
+    from vcs_edge.sim.scenarios import default_duration
+    from vcs_edge.sim.simulation import Simulation
+
+    base = load_config(config_path)
+    duration = default_duration(scenario)
+    sim = Simulation.from_scenario(scenario, seed=seed, rate_hz=rate_hz)
+    events_dir = out_dir / "events"
+    events_dir.mkdir(parents=True, exist_ok=True)
+    before = {p for p, _ in iter_events(events_dir)}
+    channel = f"vcs-edge-demo-{os.getpid()}-{next(_channels)}"
+    outcome = DemoOutcome()
+
+    with ExitStack() as stack:
+        state_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="vcs-edge-demo-")))
+        config = replace(
+            base,
+            bus=replace(base.bus, interface="virtual", channel=channel, bitrate=None),
+            state=replace(base.state, dir=state_dir),
+            # The event window covers the whole run: learning, set and the collision in one plot.
+            events=replace(base.events, dir=events_dir, pre_s=min(duration, MAX_EVENT_WINDOW_S)),
+        )
+        protocol = config.protocol_frames()
+
+        def bus(**kw: Any) -> can.BusABC:
+            b = can.Bus(interface="virtual", channel=channel, ignore_config=True, **kw)
+            stack.callback(b.shutdown)
+            return b
+
+        # No receive filters on the controller's and the PLC's buses: python-can filters a
+        # virtual bus in software, and recv(0) then returns None at the first frame filtered
+        # out even with more frames queued, which would delay a stop frame by a cycle. They
+        # check the frame IDs themselves. (The daemon's filters pass all it is sent here.)
+        daemon_bus = bus(can_filters=receive_filters(config))
+        controller_bus = bus(preserve_timestamps=True)
+        status_key = (protocol.status.frame_id, protocol.status.is_extended)
+        plc_bus = bus(preserve_timestamps=True)
+
+        daemon = Daemon(config, daemon_bus.send, worker=IoWorker(threaded=False))
+        bridge = SimBridge(sim, config.codec(), protocol, controller_bus)
+
+        def pump(now: float) -> None:
+            while (msg := daemon_bus.recv(0)) is not None:
+                daemon.handle_message(msg, now)
+            daemon.poll(now)
+
+        learning = set_done = contact = False
+        bias_generation: int | None = None
+
+        def plc(now: float) -> None:
+            nonlocal learning, set_done, bias_generation
+            while (msg := plc_bus.recv(0)) is not None:
+                if (msg.arbitration_id, msg.is_extended_id) != status_key:
+                    continue
+                try:
+                    status = protocol.decode_status(msg)
+                except FrameRejected:
+                    continue
+                if bias_generation is None:
+                    bias_generation = status.bias_generation
+                if status.last_command_result is CommandResult.REFUSED:
+                    raise RuntimeError("the daemon refused ADAPT_REQ")
+                learns = status.sensitivity in (SensitivityState.INIT, SensitivityState.LEARNING)
+                if learns and not learning:
+                    learning = True
+                    det = config.detector
+                    ev: dict[str, Any] = {"event": "learning", "t": round(now, 6)}
+                    if det.learning_time_s is None:
+                        ev["cycles"] = det.learning_cycles
+                    else:
+                        ev["seconds"] = det.learning_time_s
+                    emit(ev)
+                if learning and not set_done and status.bias_generation != bias_generation:
+                    set_done = True
+                    learned = [j.coll_bias for j in daemon.detector.export_state().joints]
+                    floor = config.detector.per_joint(config.n_joints)[1]
+                    bias = [max(b, f) for b, f in zip(learned, floor, strict=True)]
+                    emit(
+                        {
+                            "event": "set",
+                            "t": round(now, 6),
+                            "bias_generation": status.bias_generation,
+                            "coll_bias": [round(b, 4) for b in bias],
+                        }
+                    )
+
+        daemon.start(0.0)
+        # The PLC asks for the learning through the bus, as a real one would.
+        plc_bus.send(protocol.encode_command(Command(CommandCode.ADAPT_REQ, 0, counter=1)))
+        pump(0.0)
+        plc(0.0)
+
+        n = round(duration * sim.rate_hz)
+        end_after_stop = config.events.post_s + 2.0 * sim.period
+        for _ in range(n):
+            bridge.step()
+            now = sim.t
+            pump(now)
+            stop = bridge.receive(0.0)
+            plc(now)
+            first = sim.result.first_contact_t
+            if first is not None and not contact:
+                contact = True
+                emit({"event": "contact", "t": round(first, 6)})
+            if stop is not None:
+                assert bridge.stop_data is not None
+                emit(
+                    {
+                        "event": "stop",
+                        "t": round(now, 6),
+                        "reason": stop.reason.name,
+                        "joints": bridge.result().joints,
+                        "counter": stop.counter,
+                        "frame_id": protocol.stop.frame_id,
+                        "data": bridge.stop_data.hex(),
+                    }
+                )
+            if bridge.stop_frame_t is not None and now >= bridge.stop_frame_t + end_after_stop:
+                break
+        daemon.shutdown(sim.t)
+
+    result = bridge.result()
+    outcome.first_contact_t = result.first_contact_t
+    outcome.stop_frame_t = result.stop_frame_t
+    outcome.detection_time_s = result.detection_time_s
+    outcome.joints = result.joints
+    outcome.stop_data = result.stop_data
+    outcome.cycles = result.cycles
+    outcome.frames_sent = result.frames_sent
+    outcome.peak_force = sim.result.peak_force
+    outcome.force_at_stop = sim.result.force_at_stop
+    new = [p for p, meta in iter_events(events_dir) if p not in before and meta is not None]
+    collisions = [p for p in new if p.name.endswith("-collision.npz")]
+    if collisions or new:
+        outcome.event_file = (collisions or new)[0]
+    return outcome
+
+
+# --- the command -----------------------------------------------------------------------------
+
+
+class _Timeline:
+    """Readable lines for a person, or JSON lines for a script."""
+
+    def __init__(self, as_json: bool) -> None:
+        self.as_json = as_json
+
+    def __call__(self, ev: dict[str, Any]) -> None:
+        if self.as_json:
+            print(json.dumps(ev), flush=True)
+            return
+        kind, t = ev["event"], ev["t"]
+        if kind == "learning":
+            span = (
+                f"{ev['cycles']} collision-free cycles"
+                if "cycles" in ev
+                else (f"{ev['seconds']:g} s")
+            )
+            text = f"learning: ADAPT_REQ accepted; Coll_bias is learned over {span}"
+        elif kind == "set":
+            bias = " ".join(f"{b:.2f}" for b in ev["coll_bias"])
+            text = f"set: learned Coll_bias applied [A]: {bias}"
+        elif kind == "contact":
+            text = "first contact: the arm touches the obstacle (simulator ground truth)"
+        elif kind == "stop":
+            data = bytes.fromhex(ev["data"])
+            hexed = " ".join(f"{b:02X}" for b in data)
+            joints = ",".join(str(j) for j in ev["joints"]) or "-"
+            text = (
+                f"stop frame read back from the bus: 0x{ev['frame_id']:03X} [{len(data)}] "
+                f"{hexed} ({ev['reason']}, joints {joints}, CRC ok); the robot brakes"
+            )
+        else:
+            text = kind
+        print(f"  t = {t:7.3f} s  {text}", flush=True)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from vcs_edge.sim.scenarios import scenario as lookup
+
+    if not args.rate > 0:
+        raise ConfigError(f"--rate must be positive, got {args.rate}")
+    sc = lookup(args.scenario)
+    out_dir = Path(args.out_dir)
+    plot_out = Path(args.plot_out) if args.plot_out else out_dir / PLOT_NAME
+    timeline = _Timeline(args.json)
+    wall0 = time.perf_counter()
+    if not args.json:
+        print(
+            f"vcs-edge demo: simulated 6-axis arm + edge daemon on a virtual CAN bus, lock-step at "
+            f"{args.rate:g} Hz\n  scenario {sc.name}: {sc.description}",
+            flush=True,
+        )
+    with ExitStack() as stack:
+        if str(args.log_level).upper() == "WARNING":
+            # The daemon's own warnings (STOP sent, state changes) repeat the timeline's lines.
+            daemon_log = logging.getLogger("vcs_edge.daemon")
+            stack.callback(daemon_log.setLevel, daemon_log.level)
+            daemon_log.setLevel(logging.ERROR)
+        config_path = Path(args.config) if args.config else stack.enter_context(packaged_config())
+        outcome = run_demo(
+            config_path,
+            scenario=args.scenario,
+            seed=args.seed,
+            rate_hz=args.rate,
+            out_dir=out_dir,
+            emit=timeline,
+        )
+    plot_path: Path | None = None
+    plot_note = ""
+    if outcome.event_file is not None and not args.no_plot:
+        from vcs_edge.plot import PlotDependencyError, plot_event
+
+        try:
+            marks = {}
+            if outcome.first_contact_t is not None:
+                marks["first contact (sim)"] = outcome.first_contact_t
+            plot_path = plot_event(outcome.event_file, plot_out, marks=marks)
+        except PlotDependencyError as exc:
+            plot_note = f"plot skipped: {exc}"
+    wall = time.perf_counter() - wall0
+    summary = {
+        "event": "demo",
+        "first_contact_t": _r(outcome.first_contact_t),
+        "stop_frame_t": _r(outcome.stop_frame_t),
+        "detection_time_s": _r(outcome.detection_time_s),
+        "joints": outcome.joints,
+        "rate_hz": args.rate,
+        "cycles": outcome.cycles,
+        "event_file": str(outcome.event_file) if outcome.event_file else None,
+        "plot": str(plot_path) if plot_path else None,
+    }
+    if plot_note:
+        print(f"vcs-edge demo: {plot_note}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    else:
+        _print_summary(outcome, plot_path, wall)
+    return 0 if outcome.stop_frame_t is not None else EXIT_NO_STOP
+
+
+def _r(value: float | None) -> float | None:
+    return None if value is None else round(value, 6)
+
+
+def _print_summary(outcome: DemoOutcome, plot_path: Path | None, wall: float) -> None:
+    if outcome.stop_frame_t is None:
+        print("  no stop frame came back: the collision was not detected")
+    elif outcome.detection_time_s is None:
+        print("  the stop came before any contact (a false alarm)")
+    else:
+        force = outcome.force_at_stop or 0.0
+        print(
+            f"  detection time {outcome.detection_time_s * 1000:.0f} ms (first contact to stop "
+            f"frame); contact force at the stop {force:.0f} N, peak {outcome.peak_force:.0f} N"
+        )
+    if outcome.event_file is not None:
+        where = outcome.event_file.parent
+        print(f"  event file: {outcome.event_file}  (vcs-edge events --dir {where})")
+    if plot_path is not None:
+        print(f"  plot: {plot_path}")
+    print(f"  {outcome.cycles} control cycles, {outcome.frames_sent} frames, {wall:.1f} s wall")

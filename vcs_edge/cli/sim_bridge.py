@@ -1,0 +1,160 @@
+"""``vcs-edge sim-bridge``: the simulated robot controller on a real CAN bus (HIL on vcan).
+
+Opens the config's bus (``--channel``/``--interface`` override it), steps the simulator paced to
+the wall clock (``--fast``: as fast as possible), sends each cycle's drive and feedforward frames
+with ``Armed = 1`` for the whole run, listens for the daemon's stop frame (CRC-checked) and
+brakes the simulated robot on the first valid one. At the end ``--json`` prints one line:
+
+    {"event": "sim", "first_contact_t": ..., "stop_frame_t": ..., "detection_time_s": ...,
+     "cycles": N, "frames_sent": M, "armed": true}
+
+Exit 0 when the run ended (stop frame or not; SIGTERM/SIGINT end it early, the summary is still
+printed); 2 bad arguments or config; 3 the bus cannot be opened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from dataclasses import replace
+from typing import Any
+
+from vcs_edge.errors import ConfigError
+
+EXIT_BUS = 3
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "sim-bridge",
+        help="the simulated robot on a CAN bus: current frames out, stop frame in (extra 'sim')",
+        description=(
+            "Run a simulator scenario as the robot controller on the config's CAN bus: send the "
+            "DBC's drive and feedforward frames every cycle (armed for the whole run) and brake "
+            "the simulated robot on the first valid stop frame. For hardware-in-the-loop tests "
+            "against 'vcs-edge run' on vcan."
+        ),
+    )
+    parser.add_argument("--config", required=True, metavar="ROBOT.yaml", help="robot config")
+    parser.add_argument("--scenario", required=True, help="simulator preset")
+    parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (0)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (1000)")
+    parser.add_argument(
+        "--duration", type=float, help="seconds of robot time (default: the preset's)"
+    )
+    pacing = parser.add_mutually_exclusive_group()
+    pacing.add_argument(
+        "--realtime",
+        dest="realtime",
+        action="store_true",
+        default=True,
+        help="one control cycle per period of the wall clock (default)",
+    )
+    pacing.add_argument("--fast", dest="realtime", action="store_false", help="as fast as possible")
+    parser.add_argument(
+        "--no-collision", action="store_true", help="the preset without its obstacle"
+    )
+    parser.add_argument(
+        "--ignore-stop",
+        action="store_true",
+        help="record the stop frame's time but keep moving",
+    )
+    parser.add_argument("--channel", help="override bus.channel")
+    parser.add_argument("--interface", help="override bus.interface")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    parser.set_defaults(func=_sim_bridge)
+
+
+def _sim_bridge(args: argparse.Namespace) -> int:
+    # SIGTERM/SIGINT end the run early, the summary is still printed; from the start, so that a
+    # signal during the simulator's build does not kill the process without one.
+    stopping = threading.Event()
+    restore: dict[signal.Signals, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            restore[sig] = signal.signal(sig, lambda *_: stopping.set())
+    try:
+        return _bridge(args, stopping)
+    finally:
+        for sig, handler in restore.items():
+            signal.signal(sig, handler)
+
+
+def _bridge(args: argparse.Namespace, stopping: threading.Event) -> int:
+    import can
+
+    from vcs_edge.config import load_config
+    from vcs_edge.sim.bridge import SimBridge, stop_filters
+    from vcs_edge.sim.scenarios import default_duration
+    from vcs_edge.sim.simulation import Simulation
+
+    if not args.rate > 0:
+        raise ConfigError(f"--rate must be positive, got {args.rate}")
+    config = load_config(args.config)
+    if args.interface or args.channel:
+        config = replace(
+            config,
+            bus=replace(
+                config.bus,
+                interface=args.interface or config.bus.interface,
+                channel=args.channel or config.bus.channel,
+            ),
+        )
+    duration = args.duration if args.duration is not None else default_duration(args.scenario)
+    if not duration > 0:
+        raise ConfigError(f"--duration must be positive, got {duration}")
+    overrides: dict[str, Any] = {}
+    if args.no_collision:
+        overrides["collision"] = False
+    if args.ignore_stop:
+        overrides["ignore_stop"] = True
+    sim = Simulation.from_scenario(args.scenario, seed=args.seed, rate_hz=args.rate, **overrides)
+    protocol = config.protocol_frames()
+    codec = config.codec()
+    kwargs = config.bus.bus_kwargs()
+    if kwargs.get("interface") == "virtual":
+        kwargs["preserve_timestamps"] = True
+    # Kernel filters on SocketCAN. Elsewhere python-can filters in software, and a recv(0)
+    # then returns None at the first frame filtered out even with more queued: the bridge
+    # checks the IDs itself instead.
+    filters = stop_filters(protocol) if kwargs.get("interface") == "socketcan" else None
+    try:
+        bus = can.Bus(ignore_config=True, can_filters=filters, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+        print(
+            f"vcs-edge sim-bridge: error: cannot open bus {config.bus.interface}:"
+            f"{config.bus.channel}: {exc}",
+            file=sys.stderr,
+        )
+        return EXIT_BUS
+
+    try:
+        bridge = SimBridge(sim, codec, protocol, bus)
+        result = bridge.run(duration, realtime=args.realtime, should_stop=stopping.is_set)
+    finally:
+        bus.shutdown()
+
+    if args.json:
+        print(json.dumps(result.as_json()), flush=True)
+    else:
+        det = result.detection_time_s
+        print(
+            f"{result.cycles} cycles, {result.frames_sent} frames sent; first contact "
+            f"{_fmt(result.first_contact_t)}, stop frame {_fmt(result.stop_frame_t)}, "
+            f"detection time {'-' if det is None else f'{det * 1000:.1f} ms'}",
+            flush=True,
+        )
+    if result.send_errors or result.stops_rejected or result.overruns:
+        print(
+            f"vcs-edge sim-bridge: {result.send_errors} send errors, {result.stops_rejected} "
+            f"invalid stop frames, {result.overruns} real-time overruns",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _fmt(t: float | None) -> str:
+    return "-" if t is None else f"t={t:.4f} s"
