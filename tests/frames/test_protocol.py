@@ -155,6 +155,29 @@ def test_status_profile_beyond_the_field_is_refused(protocol: Protocol) -> None:
         protocol.encode_status(Status(DaemonState.IDLE, SensitivityState.IDLE, False, 16, 0, 0))
 
 
+def test_sensitivity_state_is_the_detectors_enum(protocol: Protocol) -> None:
+    """One enum: the status frame carries the detector's SensitivityState (no name mapping)."""
+    import vcs_edge.detector
+    import vcs_edge.frames.protocol
+
+    assert SensitivityState is vcs_edge.detector.SensitivityState
+    assert vcs_edge.frames.protocol.SensitivityState is SensitivityState
+    assert {e.name: e.value for e in SensitivityState} == {
+        "IDLE": 0,
+        "INIT": 1,
+        "LEARNING": 2,
+        "ADAPT": 3,
+    }
+    detector = vcs_edge.detector.Detector(2, vcs_edge.detector.DetectorParams())
+    status = Status(DaemonState.IDLE, detector.sensitivity, False, 0, 0, 0)
+    frame = protocol.encode_status(status)
+    assert frame.data[2] & 0x07 == 0  # SensitivityState: start bit 16, 3 bits
+    assert protocol.decode_status(frame).sensitivity is detector.sensitivity
+    # The raw wire value is accepted too, and reads back as the member.
+    raw = protocol.encode_status(Status(DaemonState.IDLE, 3, False, 0, 0, 0))  # type: ignore[arg-type]
+    assert protocol.decode_status(raw).sensitivity is SensitivityState.ADAPT
+
+
 def test_counters_wrap_modulo_65536(protocol: Protocol) -> None:
     frame = protocol.encode_counters(
         StatusCounters(frames=70_000, rejected=65_535, incomplete=65_536, counter=2)

@@ -10,6 +10,7 @@
 Layouts are never written by hand here: they come from the DBC (``configs/vcs_edge.dbc``).
 """
 
+from vcs_edge.detector import SensitivityState  # the status frame's signal: one enum, re-exported
 from vcs_edge.frames.busload import bus_load, frame_bits
 from vcs_edge.frames.codec import Codec, CycleLayout, FramePart, Slot, can_filters_for
 from vcs_edge.frames.e2e import crc8_sae_j1850, e2e_crc
@@ -22,7 +23,6 @@ from vcs_edge.frames.protocol import (
     DaemonState,
     Protocol,
     ProtocolNames,
-    SensitivityState,
     Status,
     StatusCounters,
     StopFrame,

@@ -7,9 +7,26 @@ taken from the frame timestamps only.
 **Counter mode** (the protocol has a cycle counter, modulus M): frames are grouped by counter.
 
 * Counters are compared relative to ``ref``, the counter of the newest *closed* cycle (emitted or
-  dropped): ``d = (c - ref) mod M``. ``d`` in 1..M/2 is an open or new cycle; anything else is a
-  frame for a closed cycle and is counted ``late`` and ignored. The first frame (at start and
-  after a resync) sets ``ref`` to its counter - 1: frames of earlier cycles are late.
+  dropped), and ``head``, the counter of the newest open cycle (``ref`` when none is open). A
+  frame **fits** the stream when its counter is at most ``max_jump`` (J, default 1) ahead of
+  ``head`` (and at most M/2 ahead of ``ref``): it joins or opens its cycle. A frame at most
+  ``max(max_open, J)`` behind ``ref`` (``ref`` itself included) is for a closed cycle: counted
+  ``late`` and ignored. The first frame (at start and after a resync) sets ``ref`` to its
+  counter - 1; until a cycle has closed, only that counter is late.
+* Any other counter is a **jump** (cycles skipped, a new counter phase, or a stray frame). The
+  frame is held as *tentative*; nothing else changes. Only the **next frame** can confirm it: a
+  different frame of the same cycle or of one of the J cycles after it. Confirmed, the jump is
+  adopted: ahead of ``ref`` by at most M/2 (once a cycle has closed since the last resync), the
+  open cycles are dropped as incomplete and the skipped counter values are counted ``missed``,
+  as for any gap; behind, or before any cycle has closed, it is a new counter phase (a restarted
+  sender): the open cycles are dropped and ``resyncs`` is counted. Then the held frame and the
+  confirming one are paired as usual, so nothing of the new phase is lost (with a one-frame
+  cycle the held cycle is counted incomplete: :meth:`Pairer.push` returns one sample at most).
+  Not confirmed (the next frame fits the stream, is late, or is another unrelated jump, which
+  is then held in its place), the held frame is dropped and counted ``counter_jumps``
+  (:attr:`RejectReason.COUNTER_JUMP`, :attr:`Pairer.last_reject`). A repeat of the held frame
+  itself is a ``duplicate`` and does not confirm it. So one stray frame, whatever its counter,
+  can neither move ``ref`` nor make the genuine frames late: it costs at most one cycle.
 * At most ``max_open`` cycles are assembled at once (frames of cycle k+1 may overtake the last
   frame of cycle k). Opening one more drops the oldest as incomplete.
 * An open cycle whose first frame is more than ``max_age_s`` older than the newest frame is
@@ -20,8 +37,8 @@ taken from the frame timestamps only.
 * A second frame for a slot of an open cycle is counted ``duplicate`` and ignored (first wins).
 * A frame for a cycle older than the newest open one is counted ``reordered`` (still used).
 * A silence of more than ``resync_gap_s`` between frames forgets the counter history (open
-  cycles dropped as incomplete): a restarted sender may start at any counter. Keep
-  ``resync_gap_s`` below (M/2) control periods, so that a gap cannot alias.
+  cycles dropped as incomplete, a held frame dropped): a restarted sender may start at any
+  counter. Keep ``resync_gap_s`` below (M/2) control periods, so that a gap cannot alias.
 
 **Time-window mode** (no counter): a cycle starts with a frame that fits no open cycle and
 takes the frames arriving within ``window_s`` of its first frame. A frame after the window
@@ -42,17 +59,25 @@ from dataclasses import dataclass
 
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames.codec import CycleLayout, FramePart
+from vcs_edge.frames.rejects import FrameRejected, RejectReason
 
 
 @dataclass(frozen=True, slots=True)
 class PairingConfig:
-    """Pairing parameters; the defaults suit a 1 kHz control cycle."""
+    """Pairing parameters; the defaults suit a 1 kHz control cycle.
+
+    ``max_jump`` (counter mode): how far ahead of the newest open cycle a frame may open a cycle
+    at once (1: the next cycle; a whole cycle skipped then needs the next frame to confirm it).
+    M/2 - 1 or more (M the counter modulus) takes every counter up to M/2 ahead at once, as
+    before the tentative rule.
+    """
 
     window_s: float = 0.0005
     max_open: int = 2
     max_age_s: float = 0.005
     resync_gap_s: float = 0.02
     fault_after: int = 5
+    max_jump: int = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +97,9 @@ class Sample:
 
 @dataclass(frozen=True, slots=True)
 class PairingStats:
-    """Counts since construction; ``consecutive_incomplete`` is the current run."""
+    """Counts since construction; ``consecutive_incomplete`` is the current run.
+    ``counter_jumps``: frames dropped because their counter jumped and the next frame did not
+    confirm it (reason :attr:`RejectReason.COUNTER_JUMP`)."""
 
     samples: int
     incomplete: int
@@ -82,6 +109,7 @@ class PairingStats:
     reordered: int
     resyncs: int
     consecutive_incomplete: int
+    counter_jumps: int = 0
 
 
 class _Open:
@@ -112,6 +140,18 @@ class Pairer:
         self._start_slot = next((s.index for s in layout.slots if s.has_cycle_start), None)
         self._open: list[_Open] = []  # counter mode: oldest first
         self._ref: int | None = None  # counter of the newest closed cycle
+        self._jump = config.max_jump
+        modulus = self._modulus or 2
+        self._half = modulus // 2
+        # Late window once a cycle has closed: max(max_open, J) behind ref (a cycle open together
+        # with ref's, or closed by overtaking), never overlapping the forward half.
+        behind = max(config.max_open, config.max_jump)
+        self._late_anchored = modulus - min(behind, modulus - 1 - self._half)
+        self._late_from = modulus  # d >= this is late; before any cycle closed only d == 0
+        self._anchored = False  # a cycle has closed since the first frame (ref is real)
+        self._cand: FramePart | None = None  # the tentative frame of a counter jump
+        self.last_reject: FrameRejected | None = None
+        """The latest frame dropped as an unconfirmed counter jump (for rate-limited logs)."""
         self._last_t: float | None = None
         self._last_emitted_t: float | None = None  # time-window mode: first frame of last sample
         self._samples = 0
@@ -121,6 +161,7 @@ class Pairer:
         self._late = 0
         self._reordered = 0
         self._resyncs = 0
+        self._jumps = 0
         self._run = 0
         self._gap = 0  # cycles lost since the last sample (becomes Sample.gap)
 
@@ -145,15 +186,21 @@ class Pairer:
             reordered=self._reordered,
             resyncs=self._resyncs,
             consecutive_incomplete=self._run,
+            counter_jumps=self._jumps,
         )
 
     def flush(self) -> None:
         """Drop every open cycle as incomplete and forget the counter history (call on input
-        loss, e.g. a receive timeout, before frames resume)."""
+        loss, e.g. a receive timeout, before frames resume). A held tentative frame is dropped
+        (``counter_jumps``)."""
+        if self._cand is not None:
+            self._drop_tentative()
         for _ in self._open:
             self._lose(1, dropped=True)
         self._open.clear()
         self._ref = None
+        self._anchored = False
+        self._late_from = self._modulus or 2
         self._last_t = None
         self._last_emitted_t = None
 
@@ -173,7 +220,6 @@ class Pairer:
             self._resyncs += 1
             self.flush()
         self._last_t = t
-        half = modulus // 2
         if self._ref is None:
             self._ref = (c - 1) % modulus  # a virtual closed cycle just before the first frame
         opened = self._open
@@ -183,9 +229,18 @@ class Pairer:
             self._close_through(oldest, modulus)
         ref = self._ref
         d = (c - ref) % modulus
-        if d == 0 or d > half:
+        if d == 0 or d >= self._late_from:
+            if self._cand is not None:
+                self._drop_tentative()
             self._late += 1
             return None
+        limit = self._jump
+        if opened:
+            limit += (opened[-1].counter - ref) % modulus  # type: ignore[operator]
+        if d > limit or d > self._half:
+            return self._jumped(part, c, modulus)
+        if self._cand is not None:
+            self._drop_tentative()
         cycle = None
         for position, candidate in enumerate(opened):
             if candidate.counter == c:
@@ -218,9 +273,60 @@ class Pairer:
         self._close_through(c, modulus, emit=cycle)
         return self._sample(cycle, t, c)
 
+    def _jumped(self, part: FramePart, c: int, modulus: int) -> Sample | None:
+        """A frame whose counter does not fit the stream: confirm the held one, or be held."""
+        cand = self._cand
+        if cand is not None:
+            e = (c - cand.counter) % modulus  # type: ignore[operator]
+            if e == 0 and part.slot == cand.slot:
+                self._duplicate += 1  # the same frame again confirms nothing
+                return None
+            if e <= self._jump:
+                return self._adopt(cand, part, modulus)
+            self._drop_tentative()
+        self._cand = part
+        return None
+
+    def _adopt(self, cand: FramePart, part: FramePart, modulus: int) -> Sample | None:
+        """``part`` confirms the jump to ``cand``'s counter: re-anchor, then pair both."""
+        self._cand = None
+        c = cand.counter
+        ref = self._ref
+        assert c is not None and ref is not None
+        before = (c - 1) % modulus
+        if self._anchored and (c - ref) % modulus <= self._half:
+            self._close_through(before, modulus)  # lost cycles: open ones dropped, rest missed
+        else:  # a new counter phase: the counter difference means nothing
+            self._resyncs += 1
+            for _ in self._open:
+                self._lose(1, dropped=True)
+            self._open.clear()
+            self._ref = before
+            self._anchored = True
+            self._late_from = self._late_anchored
+        if self._n_slots == 1:  # both frames complete a cycle; push returns one sample
+            self._lose(1, dropped=True)
+            self._ref = c
+        else:
+            self._push_counter(cand, modulus)  # one frame of several: completes nothing
+        return self._push_counter(part, modulus)
+
+    def _drop_tentative(self) -> None:
+        cand = self._cand
+        assert cand is not None
+        self._cand = None
+        self._jumps += 1
+        slot = self.layout.slots[cand.slot]
+        self.last_reject = FrameRejected(
+            RejectReason.COUNTER_JUMP,
+            slot.frame_id,
+            f"{slot.message}: cycle counter {cand.counter} jumped from {self._ref} "
+            "and the next frame did not confirm it",
+        )
+
     def _close_through(self, c: int, modulus: int, emit: _Open | None = None) -> None:
         """Close every cycle up to and including ``c``: open ones are dropped (except ``emit``),
-        counter values with no frame are missed. Then ``ref = c``."""
+        counter values with no frame are missed. Then ``ref = c`` (a real closed cycle)."""
         ref = self._ref
         assert ref is not None
         d = (c - ref) % modulus
@@ -231,12 +337,15 @@ class Pairer:
         if emit is None:
             for _ in target:
                 self._lose(1, dropped=True)
-        missed = d - 1 - len(older)
+        missed = d - len(older) - len(target)
         if missed > 0:
             self._lose(missed, dropped=False)
         gone = {id(o) for o in older} | {id(o) for o in target}
         self._open[:] = [o for o in self._open if id(o) not in gone]  # in place: callers hold it
         self._ref = c
+        if not self._anchored:
+            self._anchored = True
+            self._late_from = self._late_anchored
 
     # --- time-window mode ------------------------------------------------------------------
 
@@ -310,6 +419,7 @@ def _check_config(config: PairingConfig) -> None:
         ("max_age_s", config.max_age_s > 0),
         ("resync_gap_s", config.resync_gap_s > 0),
         ("fault_after", config.fault_after >= 1),
+        ("max_jump", config.max_jump >= 1),
     )
     for key, ok in checks:
         if not ok:

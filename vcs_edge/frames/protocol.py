@@ -2,6 +2,9 @@
 
 Layouts come from the DBC (message names in :class:`ProtocolNames`); this module adds meaning
 (enums), the E2E CRC and alive counter (:mod:`vcs_edge.frames.e2e`) and the command validator.
+The ``SensitivityState`` signal carries the detector's own
+:class:`vcs_edge.detector.SensitivityState` (its values are the wire values); it is re-exported
+here and from :mod:`vcs_edge.frames` under the same name.
 
 Decisions (see docs/protocol.md):
 
@@ -20,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import IntEnum
+from enum import Enum, IntEnum
 from types import MappingProxyType
 from typing import TypeVar
 
@@ -29,6 +32,7 @@ import cantools
 from can.typechecking import CanFilter
 from cantools.database.can import Database, Message
 
+from vcs_edge.detector import SensitivityState as SensitivityState  # re-exported (old home)
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames._dbc import near_matches, raw_bounds
 from vcs_edge.frames.codec import can_filters_for
@@ -39,7 +43,7 @@ DATA_ID_ATTRIBUTE = "VcsE2EDataID"
 CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
 
-_E = TypeVar("_E", bound=IntEnum)
+_E = TypeVar("_E", bound=Enum)
 
 
 class DaemonState(IntEnum):
@@ -52,15 +56,6 @@ class DaemonState(IntEnum):
     COLLISION = 4
     FAULT = 5
     MUTED = 6
-
-
-class SensitivityState(IntEnum):
-    """State of the sensitivity (threshold adaptation) FSM (``SensitivityState`` signal)."""
-
-    IDLE = 0
-    INIT = 1
-    LEARNING = 2
-    ADAPT = 3
 
 
 class StopReason(IntEnum):
@@ -358,7 +353,7 @@ class Protocol:
             {
                 COUNTER_SIGNAL: status.counter % COUNTER_MODULUS,
                 "DaemonState": int(DaemonState(status.state)),
-                "SensitivityState": int(SensitivityState(status.sensitivity)),
+                "SensitivityState": SensitivityState(status.sensitivity).value,
                 "Armed": int(bool(status.armed)),
                 "ActiveProfile": status.profile,
                 "BiasGeneration": status.bias_generation % 0x1_0000,

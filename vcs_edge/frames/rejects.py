@@ -18,7 +18,9 @@ class RejectReason(Enum):
     OUT_OF_RANGE = "out_of_range"  # a signal is outside its DBC [min|max] (or NaN)
     BAD_CRC = "bad_crc"  # E2E CRC mismatch
     REPLAYED = "replayed"  # E2E counter equal to the last accepted one
-    COUNTER_JUMP = "counter_jump"  # E2E counter went back or jumped by more than allowed
+    # E2E counter went back or jumped by more than allowed; or a current frame's cycle counter
+    # jumped and the next frame did not confirm it (Pairer, PairingStats.counter_jumps)
+    COUNTER_JUMP = "counter_jump"
     UNKNOWN_COMMAND = "unknown_command"  # command code not in CommandCode
     BAD_ARGUMENT = "bad_argument"  # argument not allowed for this command
 
