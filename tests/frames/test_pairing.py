@@ -10,7 +10,7 @@ from functools import lru_cache
 
 import can
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from vcs_edge.errors import ConfigError
@@ -263,6 +263,8 @@ faults = st.lists(
 
 @settings(max_examples=200, deadline=None)
 @given(faults, st.integers(0, 63))
+# Found by a CI run against the pairer before the counter-jump rule: 5 frames dropped at the end.
+@example(["ok"] * 32 + ["drop"] * 5 + ["ok"] * 3, 0)
 def test_no_sample_ever_lacks_a_joint_or_mixes_cycles(actions: list[str], start: int) -> None:
     cycles = range(start, start + 10)  # 10 cycles x 4 frames = 40 frames, one action each
     parts = list(stream(cycles))
