@@ -52,7 +52,7 @@ class DetectorParams:
     """Learn the noise statistic in STEADY only, where e is sensor noise and not model error."""
 
     # --- motion FSM (§3.2) -----------------------------------------------------------------
-    steady_didm_aps: float = 1.0
+    steady_didm_aps: float = 4.0
     """STEADY needs |d I_DM/dt| ≤ this (A/s). The paper gives no value."""
     steady_ddidm_aps2: float = 40.0
     """... and |d² I_DM/dt²| ≤ this (A/s²)."""

@@ -168,7 +168,8 @@ def test_detector_reports_steady_moving_and_reversing(which: MotionState) -> Non
     else:  # I_DM turns back: I +3 A/s, I_DM −2 A/s
         i = lambda t: np.where(t < 0.5, 0.0, 3.0 * (t - 0.5))  # noqa: E731
         idm = lambda t: i(t) - np.where(t < 1.2, 0.0, 5.0 * (t - 1.2))  # noqa: E731
-    t, dec = ramp_run(DetectorParams(), fs, idm, i)
+    # 2–3 A/s ramps: count them as motion, not STEADY (the default STEADY slope is 4 A/s)
+    t, dec = ramp_run(DetectorParams(steady_didm_aps=1.0), fs, idm, i)
     motion = [d.motion[0] for d in dec]
     assert all(m is S.STEADY for m, tk in zip(motion, t, strict=True) if tk < 0.5)
     assert all(m is S.MOVING for m, tk in zip(motion, t, strict=True) if 0.6 < tk < 1.2)
@@ -206,8 +207,11 @@ def test_detector_skips_the_test_in_moving_only() -> None:
 
 
 def test_idm_ramp_above_the_steady_slope_is_not_steady_at_100hz() -> None:
-    """|dI_DM/dt| = 1.5 A/s > steady_didm_aps = 1 A/s: not STEADY, at 100 Hz as at 2 kHz."""
+    """|dI_DM/dt| = 1.5 × steady_didm_aps: not STEADY, at 100 Hz as at 2 kHz; 0.67 × it: STEADY."""
+    p = DetectorParams()
     for fs in (2000.0, 100.0):
-        t, dec = ramp_run(DetectorParams(), fs, lambda t: 1.5 * t, lambda t: 1.5 * t)
-        late = {d.motion[0] for d, tk in zip(dec, t, strict=True) if tk > 1.0}
-        assert S.STEADY not in late, fs
+        for factor, steady in ((1.5, False), (0.67, True)):
+            slope = factor * p.steady_didm_aps
+            t, dec = ramp_run(p, fs, lambda t, s=slope: s * t, lambda t, s=slope: s * t)
+            late = {d.motion[0] for d, tk in zip(dec, t, strict=True) if tk > 1.0}
+            assert (S.STEADY in late) is steady, (fs, factor)
