@@ -224,3 +224,17 @@ def test_corrupt_state_file_is_an_input_error(
     state.write_text("{not json")
     msg = _error(capsys, ["replay", str(path), "--state", str(state)])
     assert "not a valid state file" in msg
+
+
+def test_unknown_yaml_key_names_file_line_and_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = (REPO / "configs" / "ns12.yaml").read_text()
+    assert "\ndetector:\n" in config
+    bad = config.replace("\ndetector:\n", "\ndetector:\n  bogus_gain: 3\n", 1)
+    path = tmp_path / "robot.yaml"
+    path.write_text(bad)
+    (tmp_path / "vcs_edge.dbc").write_text((REPO / "configs" / "vcs_edge.dbc").read_text())
+    line = bad.splitlines().index("  bogus_gain: 3") + 1
+    msg = _error(capsys, ["replay", str(EXAMPLE), "--config", str(path)])
+    assert f"{path}:{line}:" in msg and "detector.bogus_gain" in msg
