@@ -111,6 +111,10 @@ class SupervisionConfig:
     reconnect_max_s: float = 5.0
     error_frames_fault: int = 0
     """Error frames within one second that make a bus fault (0: only bus-off does)."""
+    send_failures_fault: int = 3
+    """Consecutive failed sends that make the bus broken: a bus fault, and the bus is replaced
+    (reopened with the reconnect backoff). One failed send while nothing was received for
+    ``input_timeout_s`` is enough."""
     log_interval_s: float = 10.0
 
 
@@ -592,7 +596,7 @@ def _signals(s: _Section, n_joints: int) -> CodecSpec:
 
 
 def _pairing(s: _Section) -> PairingConfig:
-    s.expect("window_s", "max_open", "max_age_s", "resync_gap_s", "fault_after")
+    s.expect("window_s", "max_open", "max_age_s", "resync_gap_s", "fault_after", "max_jump")
     d = PairingConfig()
     cfg = PairingConfig(
         window_s=s.number("window_s", d.window_s),
@@ -600,6 +604,7 @@ def _pairing(s: _Section) -> PairingConfig:
         max_age_s=s.number("max_age_s", d.max_age_s),
         resync_gap_s=s.number("resync_gap_s", d.resync_gap_s),
         fault_after=s.integer("fault_after", d.fault_after, lo=1),
+        max_jump=s.integer("max_jump", d.max_jump, lo=1),
     )
     s.done()
     return cfg
@@ -668,6 +673,7 @@ def _supervision(s: _Section) -> SupervisionConfig:
         "reconnect_min_s",
         "reconnect_max_s",
         "error_frames_fault",
+        "send_failures_fault",
         "log_interval_s",
     )
     cfg = SupervisionConfig(
@@ -681,6 +687,7 @@ def _supervision(s: _Section) -> SupervisionConfig:
         reconnect_min_s=s.number("reconnect_min_s", d.reconnect_min_s),
         reconnect_max_s=s.number("reconnect_max_s", d.reconnect_max_s),
         error_frames_fault=s.integer("error_frames_fault", d.error_frames_fault, lo=0),
+        send_failures_fault=s.integer("send_failures_fault", d.send_failures_fault, lo=1),
         log_interval_s=s.number("log_interval_s", d.log_interval_s, allow_zero=True),
     )
     if cfg.reconnect_max_s < cfg.reconnect_min_s:
@@ -773,6 +780,13 @@ def _check_against_dbc(
             f"expected at most {frames.max_repeats} repeats (RepeatIndex width)",
             "protocol.stop.repeats",
         )
+    modulus = codec.layout.counter_modulus
+    if modulus and pairing.max_jump > modulus // 2 - 1:
+        raise top.error(
+            f"expected at most {modulus // 2 - 1} (M/2 − 1 for cycle counters modulo {modulus}; "
+            f"that already takes every counter up to M/2 ahead), got {pairing.max_jump}",
+            "pairing.max_jump",
+        )
     if len(spec.measured) > frames.max_joints:
         raise top.error(f"the stop frame's JointMask has {frames.max_joints} bits", "robot.joints")
     ours = {(m.frame_id, m.is_extended) for m in (frames.stop, frames.status, frames.counters)}
@@ -784,7 +798,6 @@ def _check_against_dbc(
             + ", ".join(f"0x{fid:X}" for fid, _ in sorted(clash)),
             "signals",
         )
-    del pairing
 
 
 def _spec_error(exc: ConfigError, signals: _Section, explicit: bool) -> ConfigError:

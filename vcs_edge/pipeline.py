@@ -37,7 +37,9 @@ class Pipeline:
 
     Rejected frames (unknown ID, wrong DLC, out of range, ...) are counted by reason in
     :attr:`rejected` and never raise; :attr:`last_reject` holds the latest, for rate-limited
-    logging.
+    logging. Frames the pairer drops as unconfirmed counter jumps
+    (``Pairer.stats().counter_jumps``, :attr:`RejectReason.COUNTER_JUMP`) are rejected frames
+    too: they are counted here, in :attr:`rejected_total`, and become :attr:`last_reject`.
     """
 
     def __init__(
@@ -56,6 +58,8 @@ class Pipeline:
         self.rejected: Counter[RejectReason] = Counter()
         self.rejected_total = 0
         self.last_reject: FrameRejected | None = None
+        self._pairer_reject: FrameRejected | None = None  # the pairer's last one, counted
+        self._jumps_counted = 0
         self.armed = False
         self._adapt_pending = False
 
@@ -78,6 +82,8 @@ class Pipeline:
     def input_lost(self) -> None:
         """Forget open cycles and arming after an input loss."""
         self.pairer.flush()
+        if self.pairer.last_reject is not self._pairer_reject:
+            self._count_pairer_rejects()
         self.armed = False
 
     def feed(self, msg: can.Message) -> Step | None:
@@ -89,10 +95,24 @@ class Pipeline:
             self.rejected_total += 1
             self.last_reject = exc
             return None
-        sample = self.pairer.push(part)
+        pairer = self.pairer
+        sample = pairer.push(part)
+        if pairer.last_reject is not self._pairer_reject:  # a held frame was dropped
+            self._count_pairer_rejects()
         if sample is None:
             return None
         return self.step(sample)
+
+    def _count_pairer_rejects(self) -> None:
+        pairer = self.pairer
+        self._pairer_reject = pairer.last_reject
+        jumps = pairer.stats().counter_jumps
+        n = jumps - self._jumps_counted
+        if n > 0:
+            self._jumps_counted = jumps
+            self.rejected[RejectReason.COUNTER_JUMP] += n
+            self.rejected_total += n
+            self.last_reject = pairer.last_reject
 
     def step(self, sample: Sample) -> Step:
         """Run one paired sample (also used by replays that pair elsewhere)."""

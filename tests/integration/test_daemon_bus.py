@@ -4,6 +4,7 @@ commands, state persistence, events. Simulated time (no wall-clock limits)."""
 from __future__ import annotations
 
 import json
+import logging
 
 import can
 
@@ -13,6 +14,7 @@ from vcs_edge.frames import (
     CommandCode,
     CommandResult,
     DaemonState,
+    RejectReason,
     StopReason,
     crc8_sae_j1850,
 )
@@ -338,3 +340,61 @@ def test_disarm_is_idle_and_rearm_warms_up_again(rig):
     # A step within the warm-up after re-arming is not a collision.
     rig.collide(seconds=0.1)
     assert rig.daemon.state is DaemonState.MONITORING
+
+
+def test_unconfirmed_counter_jump_is_a_rejected_frame_and_logged(rig, caplog):
+    warm(rig)
+    # A stray current frame whose counter jumps 20 cycles ahead: the pairer holds it, the next
+    # genuine frame does not confirm it, and it is dropped (counter_jumps).
+    stray = rig.codec.encode_cycle([0.5] * 6, [0.5] * 6, counter=rig.k + 20, armed=True, t=rig.now)
+    before = rig.daemon.pipeline.rejected_total
+    with caplog.at_level(logging.WARNING, logger="vcs_edge.daemon"):
+        rig.plc.send(stray[0])
+        rig.pump()
+        rig.run(0.01)
+    pipeline = rig.daemon.pipeline
+    assert pipeline.pairer.stats().counter_jumps == 1
+    assert pipeline.rejected[RejectReason.COUNTER_JUMP] == 1
+    assert pipeline.rejected_total == before + 1
+    assert rig.daemon.state is DaemonState.MONITORING  # one stray frame costs one cycle at most
+    logged = [r.getMessage() for r in caplog.records if "frame rejected" in r.getMessage()]
+    assert len(logged) == 1 and "jumped" in logged[0]
+    rig.run(1.0)
+    counters = [
+        rig.protocol.decode_counters(m)
+        for m in rig.received()
+        if m.arbitration_id == rig.protocol.counters.frame_id
+    ]
+    assert counters[-1].rejected == pipeline.rejected_total
+
+
+def test_a_stop_frame_that_cannot_be_sent_is_pending_until_a_send_succeeds(rig):
+    warm(rig)
+    daemon = rig.daemon
+    sends: list[can.Message] = []
+    failing = True
+
+    def send(msg: can.Message) -> None:
+        if failing:
+            raise can.CanOperationError("Failed to transmit: No buffer space available")
+        sends.append(msg)
+
+    daemon._send = send  # the send callable given to Daemon(config, send)
+    rig.collide(seconds=0.03)
+    assert daemon.state is DaemonState.COLLISION
+    assert daemon.counts["stops_failed"] == 1 and daemon.counts["stops_sent"] == 0
+    assert daemon.bus_broken  # send_failures_fault (3) in a row: the loop would replace it
+    failing = False
+    rig.run(0.02)
+    stops = [daemon.protocol.decode_stop(m) for m in sends if m.arbitration_id == 0x080]
+    assert [(s.reason, s.repeat, s.joint_mask) for s in stops] == [
+        (StopReason.COLLISION, k, 0b10) for k in range(3)
+    ]
+    assert daemon.counts["stops_sent"] == 1 and daemon.counts["bus_faults"] == 1
+    assert not daemon.bus_broken and daemon.state is DaemonState.COLLISION
+    rig.daemon.recorder.flush()
+    metas = [read_meta(p) for p in event_files(rig.config.events.dir)]
+    assert [(m["kind"], m["stop_sent"]) for m in metas] == [
+        ("collision", False),
+        ("fault-bus", False),
+    ]

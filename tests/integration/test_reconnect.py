@@ -23,6 +23,7 @@ import errno
 import gc
 import heapq
 import itertools
+import logging
 import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -52,6 +53,12 @@ def enetdown(op: str) -> can.CanOperationError:
 
 def enodev() -> can.CanOperationError:
     return can.CanOperationError("Error receiving: No such device", error_code=errno.ENODEV)
+
+
+def enobufs() -> can.CanOperationError:
+    return can.CanOperationError(
+        "Failed to transmit: No buffer space available", error_code=errno.ENOBUFS
+    )
 
 
 def enxio() -> can.CanOperationError:
@@ -157,6 +164,8 @@ class FakeBus:
             raise enxio()
         if w.link != "up":
             raise enetdown("send")
+        if w.tx_error is not None:
+            raise w.tx_error()
         self.sent.append((w.clock(), msg))
 
     def shutdown(self) -> None:
@@ -190,6 +199,15 @@ class World:
         self._cycles = self._controller()
         self._next: tuple[float, can.Message] | None = None
         self.cmd_counter = 0
+        self.tx_error: Callable[[], can.CanOperationError] | None = None  # every send fails
+        self._measured = [0.5] * config.n_joints  # the controller's measured currents
+
+    def contact(self, joint: int, amps: float) -> None:
+        """A contact on ``joint`` (1-based): its measured current steps to ``amps``."""
+        self._measured[joint - 1] = amps
+
+    def no_contact(self) -> None:
+        self._measured = [0.5] * self.config.n_joints
 
     # --- the bus factory (DaemonLoop's bus_factory) ------------------------------------------
 
@@ -275,7 +293,8 @@ class World:
         n = self.config.n_joints
         for k in itertools.count(1):
             t0 = k * PERIOD
-            frames = self.codec.encode_cycle([0.5] * n, [0.5] * n, counter=k, armed=True)
+            measured = list(self._measured)  # made when the cycle's first frame is due
+            frames = self.codec.encode_cycle(measured, [0.5] * n, counter=k, armed=True)
             for i, msg in enumerate(frames):
                 msg.timestamp = t0 + i * SPACING
                 yield msg.timestamp, msg
@@ -381,11 +400,12 @@ def test_link_down_is_a_bus_fault_then_reconnect_and_monitoring_resumes(simulate
     notifier = loop.notifier
     assert isinstance(notifier, RecordingNotifier)
 
-    # Counted: the receive failure is a bus fault (FAULT_BUS; its stop frame that could not be
-    # sent adds two more) and one reconnect.
+    # Counted: one outage is one bus fault (FAULT_BUS), however many sends failed in it (its
+    # stop frame, status frames, a new bus on a link still down), and one reconnect.
     assert loop.reconnects == 1
-    assert daemon.counts["fault_fault_bus"] >= 1 and daemon.counts["bus_faults"] >= 1
+    assert daemon.counts["fault_fault_bus"] == 1 and daemon.counts["bus_faults"] == 1
     assert daemon.counts["send_failures"] > 0  # status frames while the link was down
+    assert daemon.counts["stops_failed"] == 1 and daemon.counts["stops_sent"] == 1  # late
     # Backoff: the new bus was opened reconnect_min_s after the failure, on the loop's clock.
     assert world.opens == pytest.approx([0.0, 0.3 + 0.1], abs=1e-9)
     assert world.waited == pytest.approx(0.1, abs=1e-9)
@@ -490,66 +510,75 @@ def test_deleted_and_recreated_interface_gets_a_new_bus_at_the_first_attempt(
     assert world.statuses(1, 0.6)[-1].state is DaemonState.MONITORING
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "BUG: DaemonLoop reopens the bus only when bus.recv() raises. A bus that breaks "
-        "without a receive exception (SocketCAN after `ip link del` once the one-shot ENODEV "
-        "is gone: recv returns None for ever and every send raises CanOperationError ENXIO, "
-        "error_code 6; interfaces whose recv never raises) is kept for ever: Daemon._transmit "
-        "only counts send_failures, and a stop frame that cannot be sent is FAULT_BUS without "
-        "a reconnect. After the interface is back the daemon stays blind, in FAULT, while the "
-        "loop keeps feeding the systemd watchdog, so nothing restarts it."
-    ),
-)
 def test_bus_that_breaks_silently_is_replaced_by_a_new_one(simulate: Simulate) -> None:
+    # recv returns None for ever and every send fails (ENXIO), without a receive exception. A
+    # failed send while nothing was received for input_timeout_s (0.05 s) makes the bus broken:
+    # a bus fault, and the bus is replaced after the backoff delay (0.1 s).
     world, loop = simulate(end=1.5)
     world.at(0.3, lambda: world.link_delete(silent=True))
     world.at(0.35, world.link_create)
+    world.command(1.2, CommandCode.RESET)
     run(world, loop)
     daemon = loop.daemon
-    # What does happen: the input timeout is FAULT_INPUT_LOSS, its stop frame cannot be sent
-    # (ENXIO), and every status frame fails.
+    notifier = loop.notifier
+    assert isinstance(notifier, RecordingNotifier)
+    # The input timeout is FAULT_INPUT_LOSS; its stop frame cannot be sent (ENXIO), nor the
+    # status frames.
     assert daemon.counts["fault_fault_input_loss"] == 1
     assert daemon.counts["send_failures"] > 10
-    # What should: a new bus, and frames again.
-    assert len(world.opens) >= 2, "the broken bus was never replaced"
-    assert world.statuses(len(world.buses) - 1, 1.0), "no status frame after the interface is back"
+    # One outage, one bus fault.
+    assert daemon.counts["bus_faults"] == 1 and daemon.counts["fault_fault_bus"] == 1
+    # Replaced: the broken bus closed at the reopen, never used again; one new bus.
+    assert len(world.opens) == 2, world.opens
+    old, new = world.buses
+    assert old.closed and old.unbound
+    assert 0.4 <= world.opens[1] <= 0.5
+    assert old.last_io() <= world.opens[1]
+    assert loop.reconnects == 1 and loop.replaced == 1
+    assert world.waited == 0.0  # the broken bus stayed in service during the backoff delay
+    # The pending FAULT_INPUT_LOSS stop went out on the new bus at once, with its K copies.
+    stops = [
+        (t, world.protocol.decode_stop(m))
+        for t, m in new.sent
+        if m.arbitration_id == world.protocol.stop.frame_id
+    ]
+    assert [s.reason for _, s in stops] == [StopReason.FAULT_INPUT_LOSS] * 3
+    assert [s.repeat for _, s in stops] == [0, 1, 2]
+    assert stops[0][0] == pytest.approx(world.opens[1])
+    # Frames again; RESET accepted; monitoring resumed.
+    assert world.statuses(1, 1.0), "no status frame after the interface is back"
+    assert world.statuses(1, 1.3)[-1].state is DaemonState.MONITORING
+    # The watchdog was fed: the loop was replacing the bus (healthy), never holding it broken.
+    assert max_gap(notifier.times("WATCHDOG=1"), 0.0, 1.5) <= WATCHDOG_S / 2
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "BUG: Daemon._stop ignores the result of _transmit: when the first copy of a stop frame "
-        "cannot be sent (here the FAULT_BUS stop of a receive failure, link down: ENETDOWN; "
-        "the repeats then fail with 'bus not open' during the reconnect wait), it still counts "
-        "stops_sent, logs 'STOP sent: FAULT_BUS', and the event file records stop_sent: true, "
-        "although no stop frame reached any bus."
-    ),
-)
-def test_a_stop_frame_that_never_left_is_not_reported_as_sent(simulate: Simulate) -> None:
+def test_a_stop_frame_that_never_left_is_not_reported_as_sent(
+    simulate: Simulate, caplog: pytest.LogCaptureFixture
+) -> None:
+    # The link goes down and stays down: the FAULT_BUS stop of the receive failure (ENETDOWN)
+    # and its retries on the new bus never reach a bus.
     world, loop = simulate(end=0.8)
     world.at(0.3, world.link_down)
-    world.at(0.6, world.link_up)
-    run(world, loop)
+    with caplog.at_level(logging.INFO, logger="vcs_edge.daemon"):
+        run(world, loop)
     stop_id = world.protocol.stop.frame_id
     assert not [m for b in world.buses for _, m in b.sent if m.arbitration_id == stop_id]
     daemon = loop.daemon
     events = sorted(Path(daemon.config.events.dir).glob("*fault-bus.npz"))
-    assert events and read_meta(events[0])["reason"] == "FAULT_BUS"
-    assert daemon.counts["stops_sent"] == 0
+    assert len(events) == 1 and read_meta(events[0])["reason"] == "FAULT_BUS"
     assert read_meta(events[0])["stop_sent"] is False
+    assert read_meta(events[0])["stop_pending"] is True
+    assert daemon.counts["stops_sent"] == 0 and daemon.counts["stops_failed"] == 1
+    line = daemon.status_line()
+    assert "stops_sent=0 stops_failed=1" in line and "stop_pending=FAULT_BUS" in line
+    messages = [r.getMessage() for r in caplog.records]
+    assert not [m for m in messages if m.startswith("STOP sent")]
+    failed = [r for r in caplog.records if r.getMessage().startswith("STOP NOT SENT: FAULT_BUS")]
+    assert len(failed) == 1 and failed[0].levelno == logging.ERROR  # rate-limited: once
+    # Every retry failed and was counted, none logged as a new bus fault.
+    assert daemon.counts["bus_faults"] == 1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "BUG: a FAULT whose stop frame could not be sent because the bus was down is never "
-        "stopped: after the reconnect the daemon stays in FAULT (not monitoring, until a RESET) "
-        "and sends status frames on the new bus, but no stop frame. With reaction 'stop' the "
-        "controller was never told to stop, and the robot may move unsupervised."
-    ),
-)
 def test_the_stop_of_a_bus_fault_reaches_the_bus_once_it_is_back(simulate: Simulate) -> None:
     world, loop = simulate(end=1.0)
     world.at(0.3, world.link_down)
@@ -558,8 +587,84 @@ def test_the_stop_of_a_bus_fault_reaches_the_bus_once_it_is_back(simulate: Simul
     assert loop.reconnects == 1 and loop.daemon.state is DaemonState.FAULT
     assert world.statuses(1, 0.6)  # the new bus works: status frames go out
     stops = [
-        world.protocol.decode_stop(m)
-        for _, m in world.buses[1].sent
+        (t, world.protocol.decode_stop(m))
+        for t, m in world.buses[1].sent
         if m.arbitration_id == world.protocol.stop.frame_id
     ]
-    assert stops and stops[0].reason is StopReason.FAULT_BUS
+    # As soon as the bus works (retries every 10 ms while it does not), the whole schedule:
+    # K = 3 copies, 2 ms apart, one alive counter, the fault's reason, mask 0.
+    assert [s.reason for _, s in stops] == [StopReason.FAULT_BUS] * 3
+    assert [s.repeat for _, s in stops] == [0, 1, 2]
+    assert len({s.counter for _, s in stops}) == 1 and stops[0][1].joint_mask == 0
+    assert 0.6 <= stops[0][0] <= 0.6 + 0.011
+    assert [b[0] - a[0] for a, b in itertools.pairwise(stops)] == pytest.approx([0.002] * 2)
+    # Nothing before the link came back (the ENETDOWN sends never left), nothing after the
+    # schedule: the daemon stays latched in FAULT, without stopping again.
+    assert all(t >= 0.6 for t, _ in stops)
+    daemon = loop.daemon
+    assert daemon.counts["stops_sent"] == 1 and daemon.counts["stops_failed"] == 1
+    assert daemon.counts["stops_resent"] == 1
+    assert daemon.last_stop_reason is StopReason.FAULT_BUS
+    assert "stop_pending" not in daemon.status_line()
+
+
+def test_a_collision_stop_that_failed_is_sent_once_the_bus_sends_again(
+    simulate: Simulate,
+) -> None:
+    # The bus receives but cannot send (a full transmit queue: ENOBUFS) when a collision trips:
+    # the COLLISION stop is pending, the daemon stays latched in COLLISION, and the stop goes
+    # out with its joint mask as soon as a send succeeds again, on the same bus.
+    world, loop = simulate(end=1.5)
+    world.at(0.9, lambda: setattr(world, "tx_error", enobufs))
+    world.at(0.9, lambda: world.contact(joint=2, amps=6.0))
+    world.at(0.93, lambda: setattr(world, "tx_error", None))
+    world.at(1.0, world.no_contact)
+    world.command(1.2, CommandCode.RESET)
+    run(world, loop)
+    daemon = loop.daemon
+    assert len(world.buses) == 1  # sends came back before the backoff delay ended: kept
+    stops = [
+        (t, world.protocol.decode_stop(m))
+        for t, m in world.buses[0].sent
+        if m.arbitration_id == world.protocol.stop.frame_id
+    ]
+    assert [s.reason for _, s in stops] == [StopReason.COLLISION] * 3
+    assert [s.repeat for _, s in stops] == [0, 1, 2]
+    assert all(s.joint_mask == 0b10 for _, s in stops)
+    assert 0.93 <= stops[0][0] <= 0.93 + 0.011
+    events = sorted(Path(daemon.config.events.dir).glob("*.npz"))
+    kinds = [read_meta(p)["kind"] for p in events]
+    assert kinds == ["collision", "fault-bus"]  # the failed stop is a bus fault, recorded
+    meta = read_meta(events[0])
+    assert meta["stop_sent"] is False and meta["stop_pending"] is True
+    assert daemon.counts["stops_failed"] == 1 and daemon.counts["stops_sent"] == 1
+    assert daemon.counts["bus_faults"] == 1 and daemon.counts["collisions"] == 1
+    # Latched in COLLISION until the RESET, then monitoring again.
+    assert all(s.state is DaemonState.COLLISION for s in world.statuses(0, 0.95, 1.2))
+    assert world.statuses(0, 1.3)[-1].state is DaemonState.MONITORING
+
+
+def test_a_reset_drops_a_stop_that_never_reached_a_bus(simulate: Simulate) -> None:
+    # The bus receives (the RESET arrives) but does not send. The operator's RESET ends the
+    # latch and drops the stale COLLISION stop; the bus being still broken is a new bus fault
+    # at once, and its FAULT_BUS stop is the one that goes out when the bus sends again.
+    world, loop = simulate(end=1.0)
+    world.at(0.3, lambda: setattr(world, "tx_error", enobufs))
+    world.at(0.3, lambda: world.contact(joint=2, amps=6.0))
+    world.at(0.4, world.no_contact)
+    world.command(0.5, CommandCode.RESET)
+    world.at(0.7, lambda: setattr(world, "tx_error", None))
+    run(world, loop)
+    daemon = loop.daemon
+    stops = [
+        (t, world.protocol.decode_stop(m))
+        for b in world.buses
+        for t, m in b.sent
+        if m.arbitration_id == world.protocol.stop.frame_id
+    ]
+    assert [s.reason for _, s in stops] == [StopReason.FAULT_BUS] * 3
+    assert stops[0][0] >= 0.7
+    assert daemon.counts["stops_failed"] == 2 and daemon.counts["stops_dropped"] == 1
+    assert daemon.counts["bus_faults"] == 2  # before and after the RESET
+    assert daemon.state is DaemonState.FAULT
+    assert daemon.last_stop_reason is StopReason.FAULT_BUS

@@ -10,6 +10,7 @@ import pytest
 from vcs_edge.cli import main
 from vcs_edge.config import Mode, Reaction, load_config
 from vcs_edge.errors import ConfigError
+from vcs_edge.pipeline import Pipeline
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -62,6 +63,17 @@ def test_minimal_config_takes_defaults(tmp_path):
     assert config.detector == load_config(write(tmp_path, "detector: {}\n")).detector
 
 
+def test_pairing_max_jump_and_send_failures_fault(tmp_path):
+    config = load_config(write(tmp_path, ""))
+    assert config.pairing.max_jump == 1  # PairingConfig's default
+    assert config.supervision.send_failures_fault == 3
+    body = "pairing: {max_jump: 31}\nsupervision: {send_failures_fault: 5}\n"
+    config = load_config(write(tmp_path, body))
+    assert config.pairing.max_jump == 31  # M/2 − 1 for the 6-bit cycle counter
+    assert config.supervision.send_failures_fault == 5
+    assert Pipeline.from_config(config).pairer.config.max_jump == 31
+
+
 def test_relative_paths_are_relative_to_the_yaml(tmp_path):
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "r.dbc").write_bytes((CONFIGS / "vcs_edge.dbc").read_bytes())
@@ -105,6 +117,16 @@ def test_state_dir_from_environment(tmp_path, monkeypatch):
         ("events:\n  max_mb: big\n", 8, "events.max_mb", "expected a number"),
         ("signals:\n  signs: [1, 1, 1]\n", 8, "signals.signs", "6 values"),
         ("pairing:\n  fault_after: 0\n", 8, "pairing.fault_after", "≥ 1"),
+        ("pairing:\n  max_jump: 0\n", 8, "pairing.max_jump", "≥ 1"),
+        ("pairing:\n  max_jump: 1.5\n", 8, "pairing.max_jump", "integer"),
+        ("pairing:\n  max_jump: 32\n", 8, "pairing.max_jump", "at most 31"),
+        ("pairing:\n  max_jmp: 2\n", 8, "pairing.max_jmp", "did you mean 'max_jump'"),
+        (
+            "supervision:\n  send_failures_fault: 0\n",
+            8,
+            "supervision.send_failures_fault",
+            "≥ 1",
+        ),
         (
             "protocol:\n  command: {message: VCS_Comand}\n",
             8,

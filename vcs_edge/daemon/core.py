@@ -9,6 +9,12 @@ callable given at construction.
 
 On a collision the first stop frame is handed to ``send`` inside :meth:`handle_message`, before
 any logging, event recording or file I/O; the K−1 repeats follow from :meth:`poll`.
+
+A stop frame that ``send`` could not take is not reported as sent: it stays *pending* and is
+sent again (its first copy every :data:`STOP_RETRY_S`, at once after a successful send or a new
+bus) until it reaches a bus; then its K copies go out as scheduled. The daemon judges the bus
+from the sends (:attr:`Daemon.bus_broken`); the loop replaces a broken bus
+(docs/daemon.md, "Supervision").
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import logging
 import time
 from collections import Counter, deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import can
@@ -46,6 +53,8 @@ from vcs_edge.pipeline import EventMerger, Pipeline, Step
 log = logging.getLogger("vcs_edge.daemon")
 
 _SUPERVISED = (DaemonState.MONITORING, DaemonState.LEARNING, DaemonState.MUTED)
+_LATCHED = (DaemonState.COLLISION, DaemonState.FAULT)
+STOP_RETRY_S = 0.01  # a pending stop frame's first copy is tried again this often
 _LEARNING = (DetSensitivity.INIT, DetSensitivity.LEARNING)
 _SAMPLE_STATE = {
     Input.SAMPLE_UNARMED: DaemonState.IDLE,
@@ -59,6 +68,17 @@ _COMMAND_INPUT = {
     CommandCode.UNMUTE: Input.UNMUTE,
     CommandCode.PROFILE: Input.PROFILE,
 }
+
+
+@dataclass(slots=True)
+class _StopEvent:
+    """One stop event: one alive counter, K copies. ``delivered``: a copy reached a bus."""
+
+    mask: int
+    reason: StopReason
+    counter: int
+    since: float
+    delivered: bool = False
 
 
 def joint_mask(decision: Decision) -> int:
@@ -128,9 +148,21 @@ class Daemon:
         self._last_sample_at = 0.0
         self._mute_until: float | None = None
         self._stop_counter = 0
-        self._stop_queue: deque[tuple[float, can.Message]] = deque()
-        self._stop_send_failed = False
+        self._stop_queue: deque[tuple[float, _StopEvent, can.Message]] = deque()
+        self._stop_event: _StopEvent | None = None  # the latest stop sent or attempted
+        self._pending_stop: _StopEvent | None = None  # not (completely) sent yet: retried
+        self._stop_retry_at = 0.0
         self._last_stop_sent = False
+        # Bus supervision from the sends (see _send_failed). An outage lasts from its bus fault
+        # to the next successful send; it is one bus fault.
+        self.bus_works = False  # the last send succeeded
+        self.bus_broken = False  # neither receiving nor sending: the loop replaces the bus
+        self.bus_broken_reason = ""
+        self._bus_down = False  # the loop has no bus (reconnecting): sends cannot work
+        self._send_fail_run = 0
+        self._last_rx = 0.0  # clock time of the last received frame, or of the bus opening
+        self._outage = False
+        self._pending_bus_fault: str | None = None  # raised by the next poll()
         self._status_counter = 0
         self._counters_counter = 0
         self._status_period = 1.0 / pc.status_rate_hz
@@ -170,6 +202,7 @@ class Daemon:
                 state.bias_generation,
             )
         self._next_save = now + self.config.state.save_interval_s
+        self._last_rx = now
         self._apply(Input.READY, now)
         self._next_status = now
         self._next_counters = now
@@ -188,6 +221,7 @@ class Daemon:
     # --- frames ----------------------------------------------------------------------------
 
     def handle_message(self, msg: can.Message, now: float) -> None:
+        self._last_rx = now
         if msg.is_error_frame:
             self._on_error_frame(msg, now)
             return
@@ -197,19 +231,25 @@ class Daemon:
         pipeline = self.pipeline
         step = pipeline.feed(msg)
         if step is not None:
-            self._on_step(step, now)
+            self._on_step(step, now)  # the stop path: before any log line
+            if pipeline.rejected_total != self._seen_rejects:
+                self._log_reject(now)  # a counter jump dropped by the frame of this sample
             return
         if pipeline.rejected_total != self._seen_rejects:
-            self._seen_rejects = pipeline.rejected_total
-            self._ratelog.log(
-                logging.WARNING, "reject", now, "frame rejected: %s", pipeline.last_reject
-            )
+            self._log_reject(now)
         if pipeline.pairer.fault and self._armed and self.state in _SUPERVISED:
             self.fault(
                 StopReason.FAULT_INPUT_LOSS,
                 now,
                 f"{pipeline.pairer.consecutive_incomplete} consecutive incomplete cycles",
             )
+
+    def _log_reject(self, now: float) -> None:
+        pipeline = self.pipeline
+        self._seen_rejects = pipeline.rejected_total
+        reject = pipeline.last_reject
+        kind = reject.reason.name if reject is not None else "?"
+        self._ratelog.log(logging.WARNING, f"reject:{kind}", now, "frame rejected: %s", reject)
 
     def _on_step(self, step: Step, now: float) -> None:
         self._last_sample_at = now
@@ -283,8 +323,33 @@ class Daemon:
     # --- faults (also called by the loop) --------------------------------------------------
 
     def bus_fault(self, now: float, detail: str) -> None:
+        """A bus fault (FAULT_BUS). Further findings of the same outage (until a send succeeds
+        again, or a RESET) are logged, not counted as faults again."""
+        if self._outage and self.state in _LATCHED:
+            self._ratelog.log(logging.ERROR, "bus-outage", now, "bus still failing: %s", detail)
+            return
+        self._outage = True
         self.counts["bus_faults"] += 1
         self.fault(StopReason.FAULT_BUS, now, detail)
+
+    # --- the bus, as the loop sees it -------------------------------------------------------
+
+    def bus_lost(self, now: float) -> None:
+        """The loop closed the bus and is reconnecting: sends fail until :meth:`bus_opened`
+        (they are still counted), and they say nothing more about the bus."""
+        self._bus_down = True
+        self.bus_works = False
+
+    def bus_opened(self, now: float) -> None:
+        """A new bus is open: judge it afresh, and send a pending stop frame at once."""
+        self._bus_down = False
+        self.bus_works = False
+        self.bus_broken = False
+        self.bus_broken_reason = ""
+        self._send_fail_run = 0
+        self._last_rx = now
+        self._stop_retry_at = now
+        self._wake(now)
 
     def internal_error(self, now: float, exc: BaseException) -> None:
         self.counts["internal_errors"] += 1
@@ -332,6 +397,14 @@ class Daemon:
             log.warning("MUTED for at most %.1f s", self.config.supervision.mute_max_s)
         if Action.CLEAR_STOP in actions:
             self.last_stop_reason = None
+            pending = self._pending_stop
+            if pending is not None:
+                self._pending_stop = None
+                self.counts["stops_dropped"] += 1
+                log.warning(
+                    "RESET: the pending stop (%s) is dropped; it never reached a bus",
+                    pending.reason.name,
+                )
         if Action.RESTART_DETECTOR in actions:
             self.pipeline.restart()
         if Action.APPLY_ADAPT in actions:
@@ -371,19 +444,65 @@ class Daemon:
                 "observe mode" if self.observe else "reaction: report",
             )
             return
-        pc = self.config.protocol
         counter = self._stop_counter
         self._stop_counter = (counter + 1) % 16
         # The first copy is encoded and sent alone, before anything else; the repeats after.
-        self._transmit(self.protocol.encode_stop(StopFrame(mask, reason, counter, 0)), stop=True)
-        self.counts["stops_sent"] += 1
+        sent = self._transmit(
+            self.protocol.encode_stop(StopFrame(mask, reason, counter, 0)), now, stop=True
+        )
+        event = _StopEvent(mask, reason, counter, now)
+        self._stop_event = event
+        self._last_stop_sent = sent
+        self._wake(now)
+        if sent:
+            self._pending_stop = None  # superseded: this stop reached the bus
+            self._stop_delivered(event, now)
+            log.warning("STOP sent: %s, joints mask 0x%X", reason.name, mask)
+            return
+        self.counts["stops_failed"] += 1
+        self._pending_stop = event
+        self._stop_retry_at = now + STOP_RETRY_S
+        self._ratelog.log(
+            logging.ERROR,
+            "stop-failed",
+            now,
+            "STOP NOT SENT: %s, joints mask 0x%X; pending until a bus takes it",
+            reason.name,
+            mask,
+        )
+
+    def _stop_delivered(self, event: _StopEvent, now: float) -> None:
+        """The first copy of ``event`` was sent: count it and schedule its K−1 repeats."""
+        if not event.delivered:
+            event.delivered = True
+            self.counts["stops_sent"] += 1
+        pc = self.config.protocol
+        encode = self.protocol.encode_stop
         for k in range(1, pc.stop_repeats):
-            msg = self.protocol.encode_stop(StopFrame(mask, reason, counter, k))
-            self._stop_queue.append((now + k * pc.stop_interval_s, msg))
+            msg = encode(StopFrame(event.mask, event.reason, event.counter, k))
+            self._stop_queue.append((now + k * pc.stop_interval_s, event, msg))
         if pc.stop_interval_s == 0:
             self._send_due_stops(now)
+
+    def _retry_stop(self, now: float) -> None:
+        event = self._pending_stop
+        assert event is not None
+        msg = self.protocol.encode_stop(StopFrame(event.mask, event.reason, event.counter, 0))
+        if not self._transmit(msg, now, stop=True):
+            self._stop_retry_at = now + STOP_RETRY_S
+            return
+        self._pending_stop = None
+        self.counts["stops_resent"] += 1
+        late = not event.delivered
+        self._stop_delivered(event, now)
         self._wake(now)
-        log.warning("STOP sent: %s, joints mask 0x%X", reason.name, mask)
+        log.warning(
+            "STOP sent%s: %s, joints mask 0x%X (%.3f s after it was due)",
+            " (late)" if late else " again (its repeats had failed)",
+            event.reason.name,
+            event.mask,
+            now - event.since,
+        )
 
     def _reaction(self, reason: StopReason) -> Reaction:
         sup = self.config.supervision
@@ -393,22 +512,72 @@ class Daemon:
             return sup.bus_fault_reaction
         return sup.internal_fault_reaction
 
-    def _transmit(self, msg: can.Message, *, stop: bool = False) -> bool:
+    def _transmit(self, msg: can.Message, now: float, *, stop: bool = False) -> bool:
         try:
             self._send(msg)
         except (can.CanError, OSError) as exc:
-            self.counts["send_failures"] += 1
-            if stop:
-                self._stop_send_failed = True
-                self._poll_due = 0.0
-            self._ratelog.log(logging.ERROR, "send", time.monotonic(), "send failed: %s", exc)
+            self._send_failed(now, exc, stop)
             return False
+        if not self.bus_works:
+            self._send_ok(now)
         return True
+
+    def _send_failed(self, now: float, exc: BaseException, stop: bool) -> None:
+        """Count a failed send and judge the bus.
+
+        The rule: ``supervision.send_failures_fault`` consecutive failed sends, or one failed
+        send while nothing was received for ``supervision.input_timeout_s`` (since the last
+        frame or the bus opening), make the bus *broken*: it can neither send nor receive. That
+        is a bus fault, and the loop replaces the bus (reconnect backoff). A stop frame that
+        cannot be sent is a bus fault in any case. The fault is raised by the next
+        :meth:`poll` (never from inside a transition)."""
+        self.counts["send_failures"] += 1
+        self.bus_works = False
+        self._poll_due = 0.0
+        self._ratelog.log(logging.ERROR, "send", now, "send failed: %s", exc)
+        if self._bus_down:
+            return  # no bus: the loop is reconnecting; this says nothing new
+        self._send_fail_run += 1
+        detail = f"stop frame could not be sent: {exc}" if stop else None
+        sup = self.config.supervision
+        silent = now - self._last_rx
+        if not self.bus_broken and (
+            self._send_fail_run >= sup.send_failures_fault or silent >= sup.input_timeout_s
+        ):
+            self.bus_broken = True
+            self.bus_broken_reason = (
+                f"{self._send_fail_run} consecutive sends failed"
+                if self._send_fail_run >= sup.send_failures_fault
+                else f"a send failed and nothing was received for {silent:.3f} s"
+            ) + f" (last: {exc})"
+            detail = f"bus broken: {self.bus_broken_reason}"
+        if detail is not None and self._pending_bus_fault is None:
+            self._pending_bus_fault = detail
+
+    def _send_ok(self, now: float) -> None:
+        """The first successful send after failures (or on a new bus): the bus works."""
+        self.bus_works = True
+        self._send_fail_run = 0
+        if self.bus_broken:
+            self.bus_broken = False
+            log.warning("the bus sends again")
+        self._outage = False
+        if self._pending_stop is not None:
+            self._stop_retry_at = now  # at once, in this poll or the next
+            self._wake(now)
 
     def _send_due_stops(self, now: float) -> None:
         queue = self._stop_queue
         while queue and queue[0][0] <= now:
-            self._transmit(queue.popleft()[1], stop=True)
+            _, event, msg = queue.popleft()
+            if self._transmit(msg, now, stop=True) or event is not self._stop_event:
+                continue  # sent, or a repeat of an older, superseded stop
+            # A repeat of the latest stop failed: the stop is pending again, with all K copies
+            # (the receiver ignores copies of a counter it has acted on).
+            self._stop_queue = queue = deque(e for e in queue if e[1] is not event)
+            if self._pending_stop is None:
+                self._pending_stop = event
+                self._stop_retry_at = now + STOP_RETRY_S
 
     def _record(
         self,
@@ -437,6 +606,7 @@ class Daemon:
             "detail": detail,
             "wall_time": self._wall(),
             "stop_sent": self._last_stop_sent,
+            "stop_pending": self._pending_stop is not None,
         }
         t = self._last_t()
         if decision is not None:
@@ -493,9 +663,14 @@ class Daemon:
     def _poll(self, now: float) -> None:
         if self._stop_queue:
             self._send_due_stops(now)
-        if self._stop_send_failed:
-            self._stop_send_failed = False
-            self.bus_fault(now, "stop frame could not be sent")
+        if self._pending_stop is not None and not self._bus_down and now >= self._stop_retry_at:
+            self._retry_stop(now)
+        if self.bus_broken and self.state not in _LATCHED and not self._bus_down:
+            # Reset while the bus is still broken: a new fault (not the same latched outage).
+            self._pending_bus_fault = f"bus still broken: {self.bus_broken_reason}"
+        if self._pending_bus_fault is not None:
+            detail, self._pending_bus_fault = self._pending_bus_fault, None
+            self.bus_fault(now, detail)
         if (
             self._armed
             and self.state in _SUPERVISED
@@ -511,10 +686,13 @@ class Daemon:
             self._apply(Input.MUTE_EXPIRED, now)
         if now >= self._next_status:
             self._next_status = now + self._status_period
-            self._transmit(self.encode_status())
+            self._transmit(self.encode_status(), now)
         if now >= self._next_counters:
             self._next_counters = now + self._counters_period
-            self._transmit(self.encode_counters())
+            self._transmit(self.encode_counters(), now)
+        if self._pending_bus_fault is not None:  # from a send of this poll
+            detail, self._pending_bus_fault = self._pending_bus_fault, None
+            self.bus_fault(now, detail)
         self.recorder.poll(now)
         self._maybe_save(now)
 
@@ -523,6 +701,8 @@ class Daemon:
         deadline = min(self._next_status, self._next_counters, self._next_save)
         if self._stop_queue:
             deadline = min(deadline, self._stop_queue[0][0])
+        if self._pending_stop is not None and not self._bus_down:
+            deadline = min(deadline, self._stop_retry_at)
         if self._mute_until is not None:
             deadline = min(deadline, self._mute_until)
         if self._armed and self.state in _SUPERVISED:
@@ -587,12 +767,18 @@ class Daemon:
         mute = ""
         if self._mute_until is not None:
             mute = " (muted)"
+        pending = self._pending_stop
+        counts = self.counts
         return (
             f"{self.state.name}{mute} armed={int(self._armed)} profile={self.profile} "
             f"sensitivity={det.sensitivity.name} bias_gen={det.bias_generation} "
             f"stop={self.last_stop_reason.name if self.last_stop_reason else '-'} "
             f"frames={self.pipeline.frames} rejected={self.pipeline.rejected_total} "
             f"incomplete={stats.incomplete + stats.missed} "
-            f"errors={self.counts['error_frames']} faults="
-            f"{sum(v for k, v in self.counts.items() if k.startswith('fault_'))}"
+            f"errors={counts['error_frames']} faults="
+            f"{sum(v for k, v in counts.items() if k.startswith('fault_'))} "
+            f"stops_sent={counts['stops_sent']} stops_failed={counts['stops_failed']} "
+            f"send_failures={counts['send_failures']}"
+            + (f" stop_pending={pending.reason.name}" if pending is not None else "")
+            + (" bus=broken" if self.bus_broken else "")
         )

@@ -8,8 +8,20 @@ of the current frames and the command frame (error frames pass on SocketCAN rega
 
 SIGTERM/SIGINT set a flag (and a wake-up event); the loop sends STOPPING=1, saves the state,
 flushes the events and returns 0. A receive failure (interface down, bus-off reported by the
-driver as an error) is a bus fault: FAULT with its reaction, then reconnects with exponential
-backoff while the watchdog keeps being fed by this loop.
+driver as an error) is a bus fault: FAULT with its reaction; the bus is closed and reopened with
+exponential backoff while the watchdog keeps being fed by this loop.
+
+A bus can also break without a receive failure (SocketCAN after ``ip link del`` once its one
+ENODEV is gone: ``recv`` returns ``None`` for ever, every ``send`` fails). The daemon judges the
+bus from its sends (:attr:`Daemon.bus_broken`: ``supervision.send_failures_fault`` failed sends
+in a row, or a failed send while nothing was received for ``input_timeout_s``); the loop then
+keeps the broken bus in service for the backoff delay (it may recover: a link set up again) and
+replaces it with a new one if it is still broken. A reconnect counts (:attr:`reconnects`) and
+resets the backoff once a send on the new bus succeeded.
+
+WATCHDOG=1 is sent only while the loop is healthy: fewer than :data:`UNHEALTHY_AFTER` internal
+errors in a row, and not holding a broken bus that it is not replacing. Waiting to reconnect is
+healthy (the loop is doing what a restart would do); so is an idle robot on a working bus.
 """
 
 from __future__ import annotations
@@ -85,7 +97,10 @@ class DaemonLoop:
         self._next_wd = 0.0
         self._next_status_line = 0.0
         self._consecutive_errors = 0
+        self._reopen_at: float | None = None  # replace the broken bus then
+        self._probation = False  # a new bus, not yet proven by a successful send
         self.reconnects = 0
+        self.replaced = 0  # broken buses replaced without a receive failure
         self.iterations = 0
 
     # --- control ---------------------------------------------------------------------------
@@ -143,7 +158,11 @@ class DaemonLoop:
         stop = self._stop
         while not stop.is_set():
             now = clock()
-            timeout = daemon.next_deadline(now) - now
+            deadline = daemon.next_deadline(now)
+            reopen_at = self._reopen_at
+            if reopen_at is not None and reopen_at < deadline:
+                deadline = reopen_at
+            timeout = deadline - now
             timeout = MAX_RECV_TIMEOUT_S if timeout > MAX_RECV_TIMEOUT_S else max(timeout, 0.0)
             bus = self._bus
             assert bus is not None
@@ -166,50 +185,85 @@ class DaemonLoop:
                 except Exception:
                     log.exception("error while handling an internal error")
             self.iterations += 1
+            if daemon.bus_broken or self._reopen_at is not None or self._probation:
+                self._supervise_bus(now)
             self._housekeeping(now)
+
+    def _supervise_bus(self, now: float) -> None:
+        """Prove a new bus, or replace a broken one after the backoff delay."""
+        daemon = self.daemon
+        if not daemon.bus_broken:
+            if self._reopen_at is not None:
+                self._reopen_at = None
+                log.warning("the broken bus works again; it is kept")
+            if daemon.bus_works:
+                self._backoff.reset()
+                if self._probation:
+                    self._probation = False
+                    self.reconnects += 1
+                    log.warning("bus reconnected (state stays %s until RESET)", daemon.state.name)
+            return
+        if self._reopen_at is None:
+            delay = self._backoff.next_delay()
+            self._reopen_at = now + delay
+            log.error("%s; a new bus in %.2f s", daemon.bus_broken_reason, delay)
+            return
+        if now >= self._reopen_at:
+            self.replaced += 1
+            self._reconnect(wait_first=False)
+
+    def healthy(self) -> bool:
+        """Whether the loop feeds the systemd watchdog (see the module docstring)."""
+        if self._consecutive_errors >= UNHEALTHY_AFTER:
+            return False
+        return not (self._bus is not None and self.daemon.bus_broken and self._reopen_at is None)
 
     def _housekeeping(self, now: float) -> None:
         """Watchdog and STATUS=, only from this loop, only while it is healthy."""
-        if (
-            self._wd_interval is not None
-            and now >= self._next_wd
-            and self._consecutive_errors < UNHEALTHY_AFTER
-        ):
+        if self._wd_interval is not None and now >= self._next_wd and self.healthy():
             self.notifier.watchdog()
             self._next_wd = now + self._wd_interval / 3
         if self.notifier.enabled and now >= self._next_status_line:
             self._next_status_line = now + STATUS_LINE_PERIOD_S
             self.notifier.status(self.daemon.status_line())
 
-    def _reconnect(self) -> None:
+    def _reconnect(self, *, wait_first: bool = True) -> None:
+        """Close the bus and open a new one: after the backoff delay (``wait_first``; a broken
+        bus already had its delay in service), then with growing delays while opening fails."""
         bus = self._bus
         self._bus = None
+        self._reopen_at = None
+        self._probation = False
+        self.daemon.bus_lost(self._clock())
         if bus is not None:
             try:
                 bus.shutdown()
             except Exception:
                 log.exception("closing the failed bus")
+        wait = wait_first
         while not self._stop.is_set():
-            delay = self._backoff.next_delay()
-            log.warning("bus down; reconnecting in %.2f s", delay)
-            end = self._clock() + delay
-            while not self._stop.is_set():
-                now = self._clock()
-                if now >= end:
-                    break
-                self.daemon.poll(now)  # timers go on (mute limit, status attempts are counted)
-                self._housekeeping(now)
-                self._stop.wait(min(0.05, end - now))
-            if self._stop.is_set():
-                return
+            if wait:
+                delay = self._backoff.next_delay()
+                log.warning("bus down; reconnecting in %.2f s", delay)
+                end = self._clock() + delay
+                while not self._stop.is_set():
+                    now = self._clock()
+                    if now >= end:
+                        break
+                    self.daemon.poll(now)  # timers go on (mute limit; status attempts counted)
+                    self._housekeeping(now)
+                    self._stop.wait(min(0.05, end - now))
+                if self._stop.is_set():
+                    return
+            wait = True
             try:
                 self._bus = self._factory(self.config, self._filters)
             except BusFault as exc:
                 log.warning("%s", exc)
                 continue
-            self.reconnects += 1
-            self._backoff.reset()
-            log.warning("bus reconnected (state stays %s until RESET)", self.daemon.state.name)
+            self._probation = True
+            self.daemon.bus_opened(self._clock())
+            log.warning("new bus open (state stays %s until RESET)", self.daemon.state.name)
             return
 
     def _install_signals(self) -> Callable[[], None]:

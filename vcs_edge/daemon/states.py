@@ -45,7 +45,7 @@ class Action(Enum):
     SEND_STOP = auto()  # the stop frame (reason from the input), first copy now
     RECORD = auto()  # write an event file (collision, would-stop, muted trip, fault)
     REFUSE = auto()  # a command not allowed in this state (status: REFUSED)
-    CLEAR_STOP = auto()  # forget LastStopReason
+    CLEAR_STOP = auto()  # forget LastStopReason and a stop not yet delivered (pending)
     RESTART_DETECTOR = auto()  # a new warm-up after leaving COLLISION/FAULT
     START_MUTE = auto()
     END_MUTE = auto()
