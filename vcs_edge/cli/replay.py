@@ -10,14 +10,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
-from pathlib import Path
 from typing import Any
 
-from vcs_edge.detector import DEFAULT, Detector, DetectorParams, DetectorState
+from vcs_edge.detector import DEFAULT, Detector, DetectorParams
 from vcs_edge.errors import InputError
+from vcs_edge.replay.state_file import load_state_file, save_state_file
 
 CAN_LOG_SUFFIXES = (".log", ".asc", ".blf", ".trc")
 
@@ -110,32 +108,6 @@ def _params(args: argparse.Namespace) -> tuple[DetectorParams, Any]:
     return params, config
 
 
-def _load_state(path: str | None, detector: Detector) -> None:
-    if not path or not os.path.exists(path):
-        return
-    try:
-        with open(path, encoding="utf-8") as f:
-            state = DetectorState.from_dict(json.load(f))
-        detector.restore_state(state)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputError(f"not a valid state file: {exc}", path=path) from None
-
-
-def save_state(path: str, state: DetectorState) -> None:
-    """Atomically: a temp file in the same folder, fsync, rename."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".state-", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(state.as_dict(), f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 class _Progress:
     """A one-line progress bar on stderr, only on a terminal."""
 
@@ -183,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
             path=args.file,
         )
     detector = Detector(layout.n_joints, params)
-    _load_state(args.state, detector)
+    load_state_file(args.state, detector)
     events: list[Any] = []
     progress = _Progress()
     summary = replay_table(
@@ -198,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     )
     progress.done()
     if args.state:
-        save_state(args.state, detector.export_state())
+        save_state_file(args.state, detector.export_state())
     if emit:
         emit(summary.as_json())
     else:

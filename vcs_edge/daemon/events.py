@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from vcs_edge.daemon.store import atomic_write
+from vcs_edge.fileio import atomic_write
 from vcs_edge.pipeline import Step
 
 log = logging.getLogger(__name__)

@@ -10,10 +10,7 @@ signal chain, exactly as in the daemon. Times are the frame timestamps as record
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,11 +19,12 @@ from typing import Any
 import can
 
 from vcs_edge.config import RobotConfig
-from vcs_edge.detector import DetectorParams, DetectorState
+from vcs_edge.detector import DetectorParams
 from vcs_edge.detector.events import EventMerger
 from vcs_edge.errors import InputError
 from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
 from vcs_edge.pipeline import Pipeline, Step
+from vcs_edge.replay.state_file import load_state_file, save_state_file
 
 FORMATS = ("log", "asc", "blf", "trc", "csv")
 
@@ -131,33 +129,6 @@ def iter_can_log(
             stop()
 
 
-def _load_state(state_path: str | None, pipeline: Pipeline) -> None:
-    if not state_path or not os.path.exists(state_path):
-        return
-    try:
-        with open(state_path, encoding="utf-8") as f:
-            doc = json.load(f)
-        if isinstance(doc, dict) and "state" in doc and "joints" not in doc:
-            doc = doc["state"]  # a daemon profile file
-        pipeline.detector.restore_state(DetectorState.from_dict(doc))
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputError(f"not a valid state file: {exc}", path=state_path) from None
-
-
-def _save_state(state_path: str, state: DetectorState) -> None:
-    folder = os.path.dirname(os.path.abspath(state_path))
-    fd, tmp = tempfile.mkstemp(prefix=".state-", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(state.as_dict(), f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, state_path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def replay_can_log(
     path: str | Path,
     config: RobotConfig,
@@ -173,7 +144,7 @@ def replay_can_log(
     (``{"event": "collision", "t", "joints", "residue", "threshold"}``) and the summary last;
     without ``emit`` a human summary is printed. Returns the exit code (0)."""
     pipe = Pipeline(config.codec(), params or config.detector, config.pairing)
-    _load_state(state_path, pipe)
+    load_state_file(state_path, pipe.detector)
     merger = EventMerger(rearm_s)
     events: list[dict[str, object]] = []
     samples = unarmed = collisions = 0
@@ -218,7 +189,7 @@ def replay_can_log(
         unarmed_samples=unarmed,
     )
     if state_path:
-        _save_state(state_path, pipe.detector.export_state())
+        save_state_file(state_path, pipe.detector.export_state())
     if emit is not None:
         emit(summary.as_json())
         return 0
