@@ -25,16 +25,15 @@ from vcs_edge.errors import InputError
 from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
 from vcs_edge.pipeline import Pipeline, Step
 from vcs_edge.replay.state_file import load_state_file, save_state_file
+from vcs_edge.replay.tabular import ReplaySummary
 
 FORMATS = ("log", "asc", "blf", "trc", "csv")
 
 
-@dataclass(frozen=True, slots=True)
-class CanLogSummary:
-    samples: int
-    duration_s: float
-    collisions: int
-    rejected_samples: int
+@dataclass(frozen=True)
+class CanLogSummary(ReplaySummary):
+    """The tabular replay's summary plus what only a CAN log has (frames, cycles, arming)."""
+
     frames: int
     rejected_frames: int
     incomplete_cycles: int
@@ -42,11 +41,7 @@ class CanLogSummary:
 
     def as_json(self) -> dict[str, object]:
         return {
-            "event": "summary",
-            "samples": self.samples,
-            "duration_s": self.duration_s,
-            "collisions": self.collisions,
-            "rejected_samples": self.rejected_samples,
+            **super().as_json(),
             "frames": self.frames,
             "rejected_frames": self.rejected_frames,
             "incomplete_cycles": self.incomplete_cycles,
