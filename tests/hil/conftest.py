@@ -271,3 +271,55 @@ def can_echo_rate(
         f"{rate.received} in {rate.span:.2f} s ({rate.echo_rate:.0f} frames/s)",
     )
     return rate
+
+
+# ---------------------------------------------------------------- the daemon tests
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "timeout_s(seconds): host-side time limit of a daemon HIL test (rig fixture)"
+    )
+
+
+def _long_selected(config: pytest.Config) -> bool:
+    return os.environ.get("VCS_EDGE_HIL_LONG") == "1" or "long" in (config.option.markexpr or "")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """``@pytest.mark.long`` variants are not run by ``tests/hil/run`` (CI) unless asked for:
+    ``VCS_EDGE_HIL_LONG=1 tests/hil/run`` or ``tests/hil/run -m long``."""
+    if _long_selected(config):
+        return
+    skip = pytest.mark.skip(reason="long variant: VCS_EDGE_HIL_LONG=1 or -m long runs it")
+    here = Path(__file__).parent
+    for item in items:
+        if item.get_closest_marker("long") is not None and item.path.is_relative_to(here):
+            item.add_marker(skip)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: Any) -> Any:
+    report = yield
+    if report.when == "call":
+        item.stash[_FAILED] = report.failed
+    return report
+
+
+_FAILED = pytest.StashKey[bool]()
+
+
+@pytest.fixture
+def rig(can_iface: CanIface, tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Any]:
+    """The daemon HIL rig of one test (tests/hil/daemon_rig.py): robot configs, the daemon
+    process, the robot (frame player or simulator bridge), can-utils observers, larger socket
+    receive buffers in the guest, and a host-side time limit. Everything it started is stopped
+    at teardown; on failure the daemon logs are printed."""
+    from .daemon_rig import Rig
+
+    marker = request.node.get_closest_marker("timeout_s")
+    limit = float(marker.args[0]) if marker else 180.0
+    with Rig(can_iface, tmp_path, limit=limit) as the_rig:
+        yield the_rig
+        if request.node.stash.get(_FAILED, False):
+            the_rig.dump_logs()
