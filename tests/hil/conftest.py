@@ -288,14 +288,19 @@ def _long_selected(config: pytest.Config) -> bool:
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """``@pytest.mark.long`` variants are not run by ``tests/hil/run`` (CI) unless asked for:
-    ``VCS_EDGE_HIL_LONG=1 tests/hil/run`` or ``tests/hil/run -m long``."""
+    ``VCS_EDGE_HIL_LONG=1 tests/hil/run`` or ``tests/hil/run -m long``. They are deselected,
+    not skipped, so that the CI summary shows every HIL test it selected as passed."""
     if _long_selected(config):
         return
-    skip = pytest.mark.skip(reason="long variant: VCS_EDGE_HIL_LONG=1 or -m long runs it")
     here = Path(__file__).parent
+    keep: list[pytest.Item] = []
+    dropped: list[pytest.Item] = []
     for item in items:
-        if item.get_closest_marker("long") is not None and item.path.is_relative_to(here):
-            item.add_marker(skip)
+        is_long = item.get_closest_marker("long") is not None and item.path.is_relative_to(here)
+        (dropped if is_long else keep).append(item)
+    if dropped:
+        config.hook.pytest_deselected(items=dropped)
+        items[:] = keep
 
 
 @pytest.hookimpl(wrapper=True)

@@ -17,10 +17,13 @@ Two ways to drive it:
 
 Times: a frame carries its sample's time ``SimSample.t`` as timestamp (the start of the cycle,
 as in the simulator's CSV, so a replay of that CSV and the bus give the same detector time
-line). The bridge's clock is the simulation's: after :meth:`step` it reads ``sim.t``, the end of
-the cycle just sent, which is also when a stop requested now takes effect. So ``stop_frame_t``
-(the simulated time at which the stop frame was read from the bus) equals the simulator's
-``stop_t``, and ``detection_time_s = stop_frame_t − first_contact_t``.
+line). Only the python-can ``virtual`` bus with ``preserve_timestamps=True`` delivers that
+timestamp to the daemon; on SocketCAN the kernel stamps each frame with its receive time, so
+the daemon's detector runs on the wall clock there, which the paced mode keeps close to the
+simulated time. The bridge's clock is the simulation's: after :meth:`step` it reads
+``sim.t``, the end of the cycle just sent, which is also when a stop requested now takes
+effect. So ``stop_frame_t`` (the simulated time at which the stop frame was read from the
+bus) equals the simulator's ``stop_t``, and ``detection_time_s = stop_frame_t − first_contact_t``.
 """
 
 from __future__ import annotations
