@@ -1,7 +1,7 @@
-"""Daemon stop-path latency and CPU share on the python-can virtual bus.
+"""Daemon stop-path latency on the python-can virtual bus, and its CPU share at 1 kHz.
 
-    python -m bench.daemon_latency            # ~1 min
-    python -m bench.daemon_latency --quick    # < 20 s
+    python -m bench.daemon_latency            # ~1.5 min
+    python -m bench.daemon_latency --quick    # < 30 s
 
 **Latency**: the real :class:`~vcs_edge.daemon.DaemonLoop` runs on a virtual bus. A thin proxy
 around the bus times, for the frame that completes the tripping sample, the interval from
@@ -11,24 +11,43 @@ measurement); sample time is simulated, so each trial (warm-up, contact, RESET) 
 The baseline is a bare python-can echo measured the same way in the same run: ``recv`` returns
 a frame, ``send`` of a reply returns.
 
-**CPU share**: the same loop in real time with a controller thread sending 6 joints at 1 kHz
-(4 frames per cycle); the loop thread's CPU time over the wall time.
+**CPU share**: the same loop in real time with a controller sending 6 joints at 1 kHz (4 frames
+per cycle); the loop thread's own CPU time (its POSIX thread CPU clock) over the wall time. The
+controller's CPU is never in it. Two buses, side by side:
+
+* ``virtual``: python-can's in-process virtual bus, the controller a thread of the same process
+  (the figure reported since the first release). The loop thread's share includes the virtual
+  bus's ``recv`` (a locked queue), which is the daemon's cost on that bus.
+* ``socket``: the controller in a separate process, frames crossing over a Unix datagram socket
+  as SocketCAN's 16-byte ``struct can_frame``; ``recv`` is ``select`` + ``recv`` + the frame
+  parse, as python-can's socketcan interface does it (kernel filters assumed). No GIL is shared
+  with the sender: the nearest to a daemon on SocketCAN that runs without a CAN interface.
+
+For each: the loop thread's share, the part of it inside ``bus.recv`` (timed with two
+``time.thread_time`` calls per ``recv``, which adds ~0.5 % of a core here), the sender's CPU (a
+thread of this process or another process) and this process's total.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import multiprocessing
 import os
+import select
+import socket
 import statistics
+import struct
 import tempfile
 import threading
 import time
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import can
+from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 
 from vcs_edge.config import RobotConfig, load_config
 from vcs_edge.daemon import DaemonLoop
@@ -185,37 +204,216 @@ def echo_latency(n: int) -> list[float]:
     return out
 
 
-def cpu_share(seconds: float) -> tuple[float, int]:
-    """Loop-thread CPU time / wall time at 1 kHz x 6 joints, and the cycles sent."""
+@dataclass(frozen=True)
+class CpuShare:
+    """Shares of one core over the wall time of a :func:`cpu_breakdown` run."""
+
+    bus: str
+    loop: float  # the daemon's loop thread: its thread CPU clock
+    recv: float  # of which inside bus.recv
+    sender: float  # the controller (a thread here, or another process)
+    process: float  # this process, all threads (the sender's thread too on "virtual")
+    cycles: int
+    seconds: float
+
+
+_TS = struct.Struct("=d")
+_EFF, _RTR, _ERR = 0x8000_0000, 0x4000_0000, 0x2000_0000
+
+
+class _SocketBus(can.BusABC):
+    """A SocketCAN stand-in across processes: a Unix datagram socket bound to ``rx_path``
+    receives 16-byte ``struct can_frame`` records (+ the sender's timestamp, as SocketCAN's
+    SO_TIMESTAMPNS would give); ``send`` goes to ``tx_path``. Frames are assumed filtered by the
+    kernel (the sender sends only the daemon's frames), as on SocketCAN."""
+
+    def __init__(self, rx_path: str, tx_path: str, **kwargs: Any) -> None:
+        if os.path.exists(rx_path):
+            os.unlink(rx_path)  # a reconnect: the old socket is closed
+        self.socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.socket.bind(rx_path)
+        self._tx = tx_path
+        self.channel_info = f"unix:{rx_path}"
+        super().__init__(channel=rx_path, **kwargs)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        ready, _, _ = select.select([self.socket], [], [], timeout)
+        if not ready:
+            return None, True
+        record = self.socket.recv(64)
+        can_id, dlc, _flags, data = dissect_can_frame(record[:16])
+        (stamp,) = _TS.unpack_from(record, 16)
+        msg = can.Message(
+            timestamp=stamp,
+            arbitration_id=can_id & 0x1FFF_FFFF,
+            is_extended_id=bool(can_id & _EFF),
+            is_remote_frame=bool(can_id & _RTR),
+            is_error_frame=bool(can_id & _ERR),
+            dlc=dlc,
+            data=data,
+            channel=self.channel_info,
+            is_rx=True,
+        )
+        return msg, True
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        try:
+            self.socket.sendto(
+                build_can_frame(msg) + _TS.pack(msg.timestamp), socket.MSG_DONTWAIT, self._tx
+            )
+        except OSError as exc:
+            raise can.CanOperationError(f"send failed: {exc}") from exc
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.socket.close()
+
+
+class _RecvTimer:
+    """Proxy bus: adds up the loop thread's CPU time inside ``recv``."""
+
+    def __init__(self, inner: can.BusABC) -> None:
+        self.inner = inner
+        self.cpu = 0.0
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        t0 = time.thread_time()
+        msg = self.inner.recv(timeout)
+        self.cpu += time.thread_time() - t0
+        return msg
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+
+
+def _cycles(config: RobotConfig) -> list[list[can.Message]]:
+    codec = config.codec()
+    return [codec.encode_cycle([0.5 + 0.01 * (k % 5)] * 6, [0.5] * 6, counter=k) for k in range(64)]
+
+
+def _paced(seconds: float, send_cycle: Callable[[int], None]) -> int:
+    """Send cycle after cycle at 1 kHz for ``seconds``; the number of cycles sent."""
+    t0 = time.perf_counter()
+    k = 0
+    while time.perf_counter() - t0 < seconds:
+        send_cycle(k)
+        k += 1
+        delay = t0 + k * 0.001 - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+    return k
+
+
+def _socket_controller(rx_path: str, sink: socket.socket, seconds: float, conn: Any) -> None:
+    """The controller process of the ``socket`` run: 1 kHz x 4 frames to ``rx_path``; drains
+    the daemon's frames from ``sink``. Reports (cycles, its CPU time, wall time)."""
+    config = load_config(ROOT / "configs" / "ns12.yaml")
+    records = [[build_can_frame(m) + _TS.pack(0.0) for m in ms] for ms in _cycles(config)]
+    out = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+
+    def drain() -> None:
+        try:
+            while True:
+                sink.recv(64, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            pass
+
+    def send_cycle(k: int) -> None:
+        for record in records[k % 64]:
+            out.sendto(record, rx_path)  # blocking: a late daemon delays, never drops
+        drain()
+
+    conn.send("ready")
+    while not conn.poll(0.001):
+        drain()
+    conn.recv()
+    cpu0, t0 = time.process_time(), time.perf_counter()
+    k = _paced(seconds, send_cycle)
+    conn.send((k, time.process_time() - cpu0, time.perf_counter() - t0))
+
+
+def cpu_breakdown(seconds: float, bus: str = "virtual") -> CpuShare:
+    """Run the real loop for ``seconds`` at 1 kHz x 6 joints on ``bus`` ("virtual" or
+    "socket", see the module docstring) and measure who spends what."""
     with tempfile.TemporaryDirectory() as tmp:
         config = _config(Path(tmp), "bench-cpu")
-        loop = DaemonLoop(config)
-        plc = can.Bus(interface="virtual", channel="bench-cpu", ignore_config=True)
-        codec = config.codec()
-        frames = [
-            codec.encode_cycle([0.5 + 0.01 * (k % 5)] * 6, [0.5] * 6, counter=k) for k in range(64)
-        ]
-        result: dict[str, float] = {}
-        runner = threading.Thread(target=loop.run)
-        runner.start()
-        time.sleep(0.5)
-        clock = time.pthread_getcpuclockid(runner.ident or 0)
-        cpu0 = time.clock_gettime(clock)
-        t0 = time.perf_counter()
-        k = 0
-        while time.perf_counter() - t0 < seconds:
-            for m in frames[k % 64]:
-                plc.send(m)
-            k += 1
-            delay = t0 + k * 0.001 - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-        result["cpu"] = time.clock_gettime(clock) - cpu0
-        result["wall"] = time.perf_counter() - t0
+        timers: list[_RecvTimer] = []
+        rx_path, tx_path = os.path.join(tmp, "daemon.sock"), os.path.join(tmp, "plc.sock")
+
+        def factory(cfg: RobotConfig, filters: list[Any]) -> Any:
+            if bus == "virtual":
+                inner = can.Bus(
+                    interface="virtual",
+                    channel="bench-cpu",
+                    ignore_config=True,
+                    can_filters=filters,
+                )
+            else:
+                inner = _SocketBus(rx_path, tx_path, can_filters=filters)
+            timers.append(_RecvTimer(inner))
+            return timers[-1]
+
+        loop = DaemonLoop(config, bus_factory=factory)
+        runner = threading.Thread(target=loop.run, name="daemon-loop")
+        if bus == "virtual":
+            plc = can.Bus(interface="virtual", channel="bench-cpu", ignore_config=True)
+            frames = _cycles(config)
+            runner.start()
+            time.sleep(0.5)
+            clock = time.pthread_getcpuclockid(runner.ident or 0)
+            recv0 = sum(t.cpu for t in timers)
+            cpu0, proc0, t0 = time.clock_gettime(clock), time.process_time(), time.perf_counter()
+            sender0 = time.thread_time()
+
+            def send_cycle(k: int) -> None:
+                for m in frames[k % 64]:
+                    plc.send(m)
+
+            cycles = _paced(seconds, send_cycle)
+            sender = time.thread_time() - sender0
+        elif bus == "socket":
+            sink = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+            sink.bind(tx_path)  # before the daemon's first status frame
+            ctx = multiprocessing.get_context("spawn")
+            conn, child_conn = ctx.Pipe()
+            child = ctx.Process(
+                target=_socket_controller,
+                args=(rx_path, sink, seconds, child_conn),
+                daemon=True,
+            )
+            child.start()
+            if not conn.poll(60) or conn.recv() != "ready":
+                raise RuntimeError("the controller process did not start")
+            runner.start()
+            time.sleep(0.5)
+            clock = time.pthread_getcpuclockid(runner.ident or 0)
+            recv0 = sum(t.cpu for t in timers)
+            cpu0, proc0, t0 = time.clock_gettime(clock), time.process_time(), time.perf_counter()
+            conn.send("go")
+            cycles, sender, _ = conn.recv()
+        else:
+            raise ValueError(f"unknown bus {bus!r}")
+        cpu = time.clock_gettime(clock) - cpu0
+        proc = time.process_time() - proc0
+        wall = time.perf_counter() - t0
+        recv = sum(t.cpu for t in timers) - recv0
         loop.request_stop()
         runner.join()
-        plc.shutdown()
-        return result["cpu"] / result["wall"], k
+        if bus == "virtual":
+            plc.shutdown()
+        else:
+            child.join(10)
+            sink.close()
+        return CpuShare(bus, cpu / wall, recv / wall, sender / wall, proc / wall, cycles, wall)
+
+
+def cpu_share(seconds: float, bus: str = "virtual") -> tuple[float, int]:
+    """Loop-thread CPU time / wall time at 1 kHz x 6 joints, and the cycles sent."""
+    r = cpu_breakdown(seconds, bus)
+    return r.loop, r.cycles
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -225,13 +423,14 @@ def _pct(values: list[float], q: float) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="fewer trials (< 20 s)")
+    ap.add_argument("--quick", action="store_true", help="fewer trials, shorter CPU runs (< 30 s)")
     args = ap.parse_args(argv)
     logging.disable(logging.CRITICAL)  # the stop path logs a warning per trial
     trials = 40 if args.quick else 200
     lat, lat_cpu = daemon_latency(trials)
     echo = echo_latency(2000 if args.quick else 10000)
-    share, cycles = cpu_share(4.0 if args.quick else 20.0)
+    cpu_s = 4.0 if args.quick else 20.0
+    shares = [cpu_breakdown(cpu_s, bus) for bus in ("virtual", "socket")]
     print(f"stop-path latency on the virtual bus ({len(lat)} collisions; recv -> stop sent):")
     for name, v in (
         ("daemon (wall time)", lat),
@@ -244,10 +443,14 @@ def main(argv: list[str] | None = None) -> int:
         )
     load = os.getloadavg()[0]
     print(f"(load average {load:.1f} on {os.cpu_count()} cores while measuring)")
-    print(
-        f"CPU share at 1 kHz x 6 joints (4 frames/cycle, {cycles} cycles): "
-        f"{share * 100:.1f} % of one core (loop thread)"
-    )
+    print("CPU share at 1 kHz x 6 joints (4 frames/cycle), % of one core:")
+    for r in shares:
+        sender = "thread" if r.bus == "virtual" else "process"
+        print(
+            f"  {r.bus:7} bus: loop thread {r.loop * 100:5.1f} %  (in recv {r.recv * 100:4.1f} %, "
+            f"the rest {(r.loop - r.recv) * 100:4.1f} %)   sender {sender} {r.sender * 100:4.1f} %"
+            f"   this process {r.process * 100:5.1f} %   ({r.cycles} cycles)"
+        )
     return 0
 
 

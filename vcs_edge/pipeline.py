@@ -21,11 +21,12 @@ from vcs_edge.detector.events import EventMerger
 from vcs_edge.frames import Codec, FrameRejected, Pairer, PairingConfig, RejectReason, Sample
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Step:
     """One completed control cycle: the paired ``sample`` and the detector's ``decision``
     (``None`` while the robot is not armed). ``armed_edge``: this sample is the first armed one
-    after start, a disarm or an input loss (the detector was restarted)."""
+    after start, a disarm or an input loss (the detector was restarted). Read-only by
+    convention (not ``frozen``: one per control cycle)."""
 
     sample: Sample
     decision: Decision | None

@@ -265,6 +265,9 @@ faults = st.lists(
 @given(faults, st.integers(0, 63))
 # Found by a CI run against the pairer before the counter-jump rule: 5 frames dropped at the end.
 @example(["ok"] * 32 + ["drop"] * 5 + ["ok"] * 3, 0)
+# A jump before any cycle has closed is a new counter phase (a resync, docs/protocol.md rule 8):
+# the skipped cycle is not counted as missed.
+@example(["ok", "ok", "ok", "drop"] * 2 + ["drop"] * 4 + ["ok"] * 28, 0)
 def test_no_sample_ever_lacks_a_joint_or_mixes_cycles(actions: list[str], start: int) -> None:
     cycles = range(start, start + 10)  # 10 cycles x 4 frames = 40 frames, one action each
     parts = list(stream(cycles))
@@ -307,8 +310,11 @@ def test_no_sample_ever_lacks_a_joint_or_mixes_cycles(actions: list[str], start:
         ks = [cycle_of[p.counter] for p in out if p.counter is not None]
         first, last = ks[0], max(ks)
         accounted = stats.samples + stats.incomplete + stats.missed
-        # A counter jump in the very last frames is held and, never confirmed, dropped by flush.
-        assert last - first + 1 - stats.counter_jumps <= accounted <= last - first + 1
+        assert accounted <= last - first + 1
+        if stats.resyncs == 0:
+            # A counter jump in the very last frames is held and, never confirmed, dropped by
+            # flush. (A resync skips cycles without counting them: a restarted sender.)
+            assert last - first + 1 - stats.counter_jumps <= accounted
         assert stats.late >= len([k for k in ks if k < first])
 
 

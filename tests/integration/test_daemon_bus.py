@@ -225,6 +225,34 @@ def test_bus_off_error_frame_is_a_bus_fault(rig):
     assert rig.daemon.counts["bus_off"] == 1
 
 
+def bus_off(rig) -> None:
+    rig.daemon.handle_message(
+        can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8), timestamp=rig.now),
+        rig.now,
+    )
+
+
+def test_bus_fault_while_unarmed_is_recorded_without_latching(rig):
+    rig.run(0.3, armed=False)
+    rig.received()
+    bus_off(rig)
+    # The FAULT reaction applies only while armed: no latch, no stop; counted and recorded.
+    assert rig.daemon.state is DaemonState.IDLE
+    assert rig.stops() == []
+    assert rig.daemon.counts["bus_faults"] == 1 and rig.daemon.counts["bus_faults_unarmed"] == 1
+    assert "bus_faults=1" in rig.daemon.status_line()
+    bus_off(rig)  # the same outage: not a second fault
+    assert rig.daemon.counts["bus_faults"] == 1
+    rig.daemon.recorder.flush()
+    metas = [read_meta(p) for p in event_files(rig.config.events.dir)]
+    assert [(m["kind"], m["state_after"]) for m in metas] == [("fault-bus", "IDLE")]
+    # Armed, a failing bus is a FAULT with its stop.
+    warm(rig)
+    bus_off(rig)
+    assert rig.daemon.state is DaemonState.FAULT
+    assert [m.data[4] for m in rig.stops()][:1] == [StopReason.FAULT_BUS]
+
+
 def test_observe_mode_records_but_sends_no_stop(make_rig):
     rig = make_rig(mode="observe")
     warm(rig)

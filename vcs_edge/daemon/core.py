@@ -325,11 +325,21 @@ class Daemon:
     def bus_fault(self, now: float, detail: str) -> None:
         """A bus fault (FAULT_BUS). Further findings of the same outage (until a send succeeds
         again, or a RESET) are logged, not counted as faults again."""
-        if self._outage and self.state in _LATCHED:
+        if self._outage and (self.state in _LATCHED or not self._armed):
             self._ratelog.log(logging.ERROR, "bus-outage", now, "bus still failing: %s", detail)
             return
         self._outage = True
         self.counts["bus_faults"] += 1
+        if not self._armed:
+            # The FAULT reaction applies only while armed (a robot with its drives off cannot
+            # hit anything): counted, logged, recorded and reconnected, without a latch that a
+            # person must reset. A bus still failing once the robot is armed is a FAULT then.
+            self.counts["bus_faults_unarmed"] += 1
+            self._ratelog.log(
+                logging.ERROR, "bus-unarmed", now, "bus fault while not armed: %s", detail
+            )
+            self._record(Input.FAULT, self.state, StopReason.FAULT_BUS, None, detail, now)
+            return
         self.fault(StopReason.FAULT_BUS, now, detail)
 
     # --- the bus, as the loop sees it -------------------------------------------------------
@@ -777,6 +787,7 @@ class Daemon:
             f"incomplete={stats.incomplete + stats.missed} "
             f"errors={counts['error_frames']} faults="
             f"{sum(v for k, v in counts.items() if k.startswith('fault_'))} "
+            f"bus_faults={counts['bus_faults']} "
             f"stops_sent={counts['stops_sent']} stops_failed={counts['stops_failed']} "
             f"send_failures={counts['send_failures']}"
             + (f" stop_pending={pending.reason.name}" if pending is not None else "")

@@ -95,9 +95,9 @@ class IoWorker:
             log.exception("background write failed")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Row:
-    """One recorded sample."""
+    """One recorded sample (read-only by convention; not ``frozen``: one per armed sample)."""
 
     t: float
     measured: tuple[float, ...]

@@ -3,7 +3,14 @@
 A :class:`Codec` is built from a cantools :class:`~cantools.database.can.Database` and a
 :class:`~vcs_edge.frames.spec.CodecSpec`. At construction it checks the spec against the DBC and
 precompiles, per CAN ID, what to pull out of a frame; :meth:`Codec.decode` then does one dict
-lookup, one ``cantools.Message.decode`` and a few multiplications per frame.
+lookup, one unpack and a few multiplications per frame.
+
+The unpack is precompiled from the DBC's signal definitions when every signal the spec needs
+from a message is a little-endian integer signal (the default protocol, the CiA 402 example):
+the payload is read as one little-endian integer and each signal is a shift, a mask and a sign
+extension, exactly what cantools does for such a signal (tested against cantools for every
+message of the shipped DBCs). Any other message (a big-endian or float signal) is decoded by
+``cantools.Message.decode``. No layout is written by hand.
 
 Every message that carries a mapped value is a *slot* of the control cycle; a cycle is complete
 when every slot has arrived (see :mod:`vcs_edge.frames.pairing`).
@@ -75,13 +82,16 @@ class CycleLayout:
         return (1 << len(self.slots)) - 1
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class FramePart:
     """What one frame contributes to its cycle.
 
     ``measured[k]`` is joint ``layout.slots[slot].measured_joints[k]`` in amperes (spec scale
     applied), likewise ``feedforward``. ``counter``, ``armed`` and ``cycle_start`` are ``None``
     when this frame does not carry them. ``t`` is the frame timestamp in seconds.
+
+    Read-only by convention: not ``frozen``, because a frozen dataclass's ``__init__`` costs
+    about five times as much and one is built per received frame.
     """
 
     slot: int
@@ -96,6 +106,54 @@ class FramePart:
 # (signal name, factor, offset): amperes = raw * factor + offset, factor/offset fold the DBC
 # scaling and the spec scale into one multiply-add.
 _Linear = tuple[str, float, float]
+# The same with the signal's position in the plan's unpacked values instead of its name.
+_Indexed = tuple[int, float, float]
+_Unpack = Callable[[bytes | bytearray], list[Any]]
+
+
+def precompiled_unpacker(message: Message, names: Sequence[str]) -> _Unpack | None:
+    """A function ``payload -> [raw value of each of names]``, derived from the DBC signal
+    definitions, equal to ``message.decode_simple(payload, False, False)`` for those signals on
+    a payload of ``message.length`` bytes; ``None`` when a signal is not a little-endian integer
+    signal within the message (then use cantools).
+
+    A little-endian (Intel) signal with start bit ``s`` (its LSB) and length ``n`` is bits
+    ``s .. s+n-1`` of the payload read as one little-endian integer; a signed one is then
+    sign-extended from bit ``n-1``: ``((v >> s & mask) ^ sign) - sign`` with ``sign = 2**(n-1)``
+    (``sign = 0`` for unsigned signals leaves the value as it is)."""
+    fields = []
+    for name in names:
+        sig = message.get_signal_by_name(name)
+        if (
+            sig.byte_order != "little_endian"
+            or sig.is_float
+            or sig.length < 1
+            or sig.start < 0
+            or sig.start + sig.length > 8 * message.length
+        ):
+            return None
+        sign = 1 << (sig.length - 1) if sig.is_signed else 0
+        fields.append((sig.start, (1 << sig.length) - 1, sign))
+    spec = tuple(fields)
+    from_bytes = int.from_bytes
+
+    def unpack(data: bytes | bytearray) -> list[Any]:
+        v = from_bytes(data, "little")
+        return [((v >> shift & mask) ^ sign) - sign for shift, mask, sign in spec]
+
+    return unpack
+
+
+def _cantools_unpacker(message: Message, names: Sequence[str]) -> _Unpack:
+    decode: Callable[..., Any] = message.decode_simple  # takes a bytearray too
+    keys = tuple(names)
+
+    def unpack(data: bytes | bytearray) -> list[Any]:
+        # scaling=False: raw values, range-checked exactly against precomputed raw bounds.
+        raw = decode(data, False, False)
+        return [raw[k] for k in keys]
+
+    return unpack
 
 
 class _Plan:
@@ -107,14 +165,16 @@ class _Plan:
         "checks",
         "counter",
         "cycle_start",
-        "decode",
         "feedforward",
         "frame_id",
         "is_fd",
         "length",
         "measured",
         "message",
+        "names",
+        "precompiled",
         "slot",
+        "unpack",
     )
 
     def __init__(
@@ -127,20 +187,48 @@ class _Plan:
         counter: str | None,
         armed: _Linear | None,
         cycle_start: _Linear | None,
-        checks: tuple[tuple[str, float, float], ...],
+        checked: tuple[str, ...],
+        precompile: bool,
     ) -> None:
         self.slot = slot
         self.message = message
-        self.decode: Callable[..., Any] = message.decode_simple
         self.frame_id = message.frame_id
         self.is_fd = bool(message.is_fd)
         self.length = message.length
-        self.measured = measured
-        self.feedforward = feedforward
-        self.counter = counter
-        self.armed = armed
-        self.cycle_start = cycle_start
-        self.checks = checks
+        # Every signal the plan reads, once, in this order: the unpacked values are by position.
+        names = [lin[0] for lin in (*measured, *feedforward)]
+        names += [x[0] for x in (armed, cycle_start) if x is not None]
+        if counter is not None:
+            names.append(counter)
+        self.names = tuple(names)
+        pos = {name: i for i, name in enumerate(names)}
+
+        def indexed(lin: _Linear) -> _Indexed:
+            return (pos[lin[0]], lin[1], lin[2])
+
+        self.measured = tuple(indexed(lin) for lin in measured)
+        self.feedforward = tuple(indexed(lin) for lin in feedforward)
+        self.counter = None if counter is None else pos[counter]
+        self.armed = None if armed is None else indexed(armed)
+        self.cycle_start = None if cycle_start is None else indexed(cycle_start)
+        fast = precompiled_unpacker(message, names) if precompile else None
+        self.precompiled = fast is not None
+        self.unpack: _Unpack = fast if fast is not None else _cantools_unpacker(message, names)
+        checks = []
+        for name in checked:
+            signal = message.get_signal_by_name(name)
+            lo, hi = raw_bounds(signal)
+            if self.precompiled and _bit_range_within(signal, lo, hi):
+                continue  # no raw value of this width can be out of range
+            checks.append((pos[name], lo, hi))
+        self.checks = tuple(checks)
+
+
+def _bit_range_within(signal: Signal, lo: float, hi: float) -> bool:
+    """Whether every raw value of this integer signal lies in ``lo..hi``."""
+    n = signal.length
+    low, high = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if signal.is_signed else (0, (1 << n) - 1)
+    return lo <= low and high <= hi
 
 
 class Codec:
@@ -152,10 +240,16 @@ class Codec:
     breaks the counter rules of :class:`CodecSpec`.
     """
 
-    def __init__(self, db: Database, spec: CodecSpec) -> None:
+    def __init__(self, db: Database, spec: CodecSpec, *, precompile: bool = True) -> None:
         self.spec = spec
-        self.layout, self._plans = _compile(db, spec)
+        self.layout, self._plans = _compile(db, spec, precompile)
         self._plan_by_slot = sorted(self._plans.values(), key=lambda p: p.slot)
+
+    @property
+    def precompiled(self) -> tuple[str, ...]:
+        """Names of the messages decoded by the precompiled unpack (the others by cantools;
+        ``precompile=False`` makes every message go through cantools)."""
+        return tuple(p.message.name for p in self._plan_by_slot if p.precompiled)
 
     @property
     def frames(self) -> tuple[tuple[int, bool], ...]:
@@ -183,14 +277,15 @@ class Codec:
                 RejectReason.WRONG_DLC, fid, f"{len(data)} bytes, {plan.length} expected"
             )
         try:
-            # scaling=False: raw integers, range-checked exactly against precomputed raw bounds.
-            raw = plan.decode(data, False, False)
+            raw = plan.unpack(data)
         except (cantools.database.DecodeError, ValueError) as exc:
             raise FrameRejected(RejectReason.DECODE_FAILED, fid, str(exc)) from exc
-        for name, lo, hi in plan.checks:
-            if not lo <= raw[name] <= hi:  # also refuses NaN of float signals
+        for i, lo, hi in plan.checks:
+            if not lo <= raw[i] <= hi:  # also refuses NaN of float signals
                 raise FrameRejected(
-                    RejectReason.OUT_OF_RANGE, fid, f"{plan.message.name}.{name} raw {raw[name]}"
+                    RejectReason.OUT_OF_RANGE,
+                    fid,
+                    f"{plan.message.name}.{plan.names[i]} raw {raw[i]}",
                 )
         counter = plan.counter
         armed = plan.armed
@@ -199,8 +294,8 @@ class Codec:
             plan.slot,
             msg.timestamp,
             None if counter is None else raw[counter],
-            tuple([raw[n] * f + o for n, f, o in plan.measured]),
-            tuple([raw[n] * f + o for n, f, o in plan.feedforward]),
+            tuple([raw[i] * f + o for i, f, o in plan.measured]),
+            tuple([raw[i] * f + o for i, f, o in plan.feedforward]),
             None if armed is None else raw[armed[0]] * armed[1] + armed[2] != 0,
             None
             if cycle_start is None
@@ -227,18 +322,22 @@ class Codec:
         out = []
         for plan, slot in zip(self._plan_by_slot, self.layout.slots, strict=True):
             values: dict[str, float] = {s.name: _neutral(s) for s in plan.message.signals}
-            for (name, factor, offset), j in zip(plan.measured, slot.measured_joints, strict=True):
-                values[name] = _to_physical(plan.message, name, measured[j], factor, offset)
-            for (name, factor, offset), j in zip(
+            names = plan.names
+            for (i, factor, offset), j in zip(plan.measured, slot.measured_joints, strict=True):
+                values[names[i]] = _to_physical(plan.message, names[i], measured[j], factor, offset)
+            for (i, factor, offset), j in zip(
                 plan.feedforward, slot.feedforward_joints, strict=True
             ):
-                values[name] = _to_physical(plan.message, name, feedforward[j], factor, offset)
+                values[names[i]] = _to_physical(
+                    plan.message, names[i], feedforward[j], factor, offset
+                )
             if plan.counter is not None:
                 assert self.layout.counter_modulus is not None
-                values[plan.counter] = counter % self.layout.counter_modulus
+                values[names[plan.counter]] = counter % self.layout.counter_modulus
             for ref, flag in ((plan.armed, armed), (plan.cycle_start, cycle_start)):
                 if ref is not None:
-                    values[ref[0]] = _flag_physical(plan.message.get_signal_by_name(ref[0]), flag)
+                    name = names[ref[0]]
+                    values[name] = _flag_physical(plan.message.get_signal_by_name(name), flag)
             try:
                 data = plan.message.encode(values, scaling=True, strict=True)
             except (cantools.database.EncodeError, ValueError, KeyError) as exc:
@@ -287,7 +386,9 @@ def _flag_physical(signal: Signal, flag: bool) -> float:
 # --- construction-time checks and compilation ---------------------------------------------
 
 
-def _compile(db: Database, spec: CodecSpec) -> tuple[CycleLayout, dict[int, _Plan]]:
+def _compile(
+    db: Database, spec: CodecSpec, precompile: bool = True
+) -> tuple[CycleLayout, dict[int, _Plan]]:
     n = len(spec.measured)
     if n == 0 or n > MAX_JOINTS:
         raise ConfigError(f"expected 1..{MAX_JOINTS} measured signals, got {n}", key="measured")
@@ -351,7 +452,6 @@ def _compile(db: Database, spec: CodecSpec) -> tuple[CycleLayout, dict[int, _Pla
         feedforward = tuple(lin for _, lin in entry["feedforward"])
         checked = [lin[0] for lin in (*measured, *feedforward)]
         checked += [x[0] for x in (entry["armed"], entry["cycle_start"]) if x is not None]
-        checks = tuple((name, *raw_bounds(message.get_signal_by_name(name))) for name in checked)
         slot = Slot(
             index=index,
             message=msg_name,
@@ -373,7 +473,8 @@ def _compile(db: Database, spec: CodecSpec) -> tuple[CycleLayout, dict[int, _Pla
             counter=entry["counter"],
             armed=entry["armed"],
             cycle_start=entry["cycle_start"],
-            checks=checks,
+            checked=tuple(checked),
+            precompile=precompile,
         )
     return CycleLayout(n_joints=n, slots=tuple(slots), counter_modulus=modulus), plans
 

@@ -80,11 +80,14 @@ class PairingConfig:
     max_jump: int = 1
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Sample:
     """One control cycle: ``t`` (s) is the timestamp of the frame that completed it; currents in
     amperes, indexed by joint. ``counter`` is the protocol's cycle counter (``None`` in
-    time-window mode). ``gap``: cycles dropped or missed right before this one."""
+    time-window mode). ``gap``: cycles dropped or missed right before this one.
+
+    Read-only by convention (not ``frozen``: one is built per control cycle, see
+    :class:`~vcs_edge.frames.codec.FramePart`)."""
 
     t: float
     counter: int | None
@@ -136,6 +139,10 @@ class Pairer:
         self._full = layout.complete_mask
         self._meas_idx = tuple(s.measured_joints for s in layout.slots)
         self._ff_idx = tuple(s.feedforward_joints for s in layout.slots)
+        # The usual layout: the slots' joints, in slot order, are joints 0..n-1 (the default
+        # protocol, the CiA 402 example): a sample's values are the parts' values concatenated.
+        every = tuple(range(layout.n_joints))
+        self._concat = sum(self._meas_idx, ()) == every and sum(self._ff_idx, ()) == every
         self._armed_slot = next((s.index for s in layout.slots if s.has_armed), None)
         self._start_slot = next((s.index for s in layout.slots if s.has_cycle_start), None)
         self._open: list[_Open] = []  # counter mode: oldest first
@@ -330,18 +337,23 @@ class Pairer:
         ref = self._ref
         assert ref is not None
         d = (c - ref) % modulus
-        older = [o for o in self._open if (o.counter - ref) % modulus < d]  # type: ignore[operator]
-        target = [o for o in self._open if o.counter == c]
-        for _ in older:
-            self._lose(1, dropped=True)
-        if emit is None:
-            for _ in target:
-                self._lose(1, dropped=True)
-        missed = d - len(older) - len(target)
+        opened = self._open
+        older = target = 0
+        keep = []
+        for o in opened:  # one pass, in order: older than c, c itself, or newer (kept)
+            if (o.counter - ref) % modulus < d:  # type: ignore[operator]
+                older += 1
+            elif o.counter == c:
+                target += 1
+            else:
+                keep.append(o)
+        dropped = older if emit is not None else older + target
+        if dropped:
+            self._lose(dropped, dropped=True)
+        missed = d - older - target
         if missed > 0:
             self._lose(missed, dropped=False)
-        gone = {id(o) for o in older} | {id(o) for o in target}
-        self._open[:] = [o for o in self._open if id(o) not in gone]  # in place: callers hold it
+        opened[:] = keep  # in place: callers hold it
         self._ref = c
         if not self._anchored:
             self._anchored = True
@@ -389,16 +401,16 @@ class Pairer:
         self._gap += n
 
     def _sample(self, cycle: _Open, t: float, counter: int | None) -> Sample:
-        n = self.layout.n_joints
-        measured = [math.nan] * n
-        feedforward = [math.nan] * n
         parts = cycle.parts
-        for slot, part in enumerate(parts):
-            assert part is not None
-            for j, v in zip(self._meas_idx[slot], part.measured, strict=True):
-                measured[j] = v
-            for j, v in zip(self._ff_idx[slot], part.feedforward, strict=True):
-                feedforward[j] = v
+        if self._concat:
+            measured: tuple[float, ...] = ()
+            feedforward: tuple[float, ...] = ()
+            for part in parts:
+                assert part is not None
+                measured += part.measured
+                feedforward += part.feedforward
+        else:
+            measured, feedforward = self._scatter(parts)
         armed = True
         if self._armed_slot is not None:
             armed = bool(parts[self._armed_slot].armed)  # type: ignore[union-attr]
@@ -409,7 +421,21 @@ class Pairer:
         self._gap = 0
         self._run = 0
         self._samples += 1
-        return Sample(t, counter, tuple(measured), tuple(feedforward), armed, cycle_start, gap)
+        return Sample(t, counter, measured, feedforward, armed, cycle_start, gap)
+
+    def _scatter(
+        self, parts: list[FramePart | None]
+    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        n = self.layout.n_joints
+        measured = [math.nan] * n
+        feedforward = [math.nan] * n
+        for slot, part in enumerate(parts):
+            assert part is not None
+            for j, v in zip(self._meas_idx[slot], part.measured, strict=True):
+                measured[j] = v
+            for j, v in zip(self._ff_idx[slot], part.feedforward, strict=True):
+                feedforward[j] = v
+        return tuple(measured), tuple(feedforward)
 
 
 def _check_config(config: PairingConfig) -> None:

@@ -21,6 +21,7 @@ Decisions (see docs/protocol.md):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum, IntEnum
@@ -229,9 +230,27 @@ class E2EFrame:
         self.frame_id = message.frame_id
         self.is_extended = bool(message.is_extended_frame)
         self._bounds = {s.name: raw_bounds(s) for s in message.signals}
+        self._fields = _pack_fields(message)
 
     def encode(self, values: Mapping[str, int]) -> can.Message:
         """Encode raw signal values (every signal but CRC) and fill in the CRC."""
+        fields = self._fields
+        if fields is not None and len(values) == len(fields):
+            # Precompiled from the DBC (the stop frame is on the stop path): for plain, valid
+            # values only; anything else (a missing or unknown signal, a value out of range or
+            # not an int) takes the cantools path below, which encodes it or says why not.
+            v = 0
+            for name, start, lo, hi in fields:
+                x = values.get(name)
+                if type(x) is not int or not lo <= x <= hi:
+                    break
+                v |= x << start
+            else:
+                packed = bytearray(v.to_bytes(self.message.length, "little"))
+                packed[self.crc_byte] = e2e_crc(self.data_id, packed, self.crc_byte)
+                return can.Message(
+                    arbitration_id=self.frame_id, is_extended_id=self.is_extended, data=packed
+                )
         raw = dict(values)
         raw[CRC_SIGNAL] = 0
         try:
@@ -283,6 +302,32 @@ class E2EFrame:
                     RejectReason.OUT_OF_RANGE, fid, f"{self.name}.{name} raw {value}"
                 )
         return out
+
+
+def _pack_fields(message: Message) -> tuple[tuple[str, int, int, int], ...] | None:
+    """``(name, start bit, lo, hi)`` of every signal but the CRC, for the precompiled encode:
+    little-endian unsigned integer signals with scale 1 and offset 0 (raw = physical, so the
+    DBC range is the raw range exactly) within the message; ``lo..hi`` is the DBC range within
+    the signal's bits (cantools accepts a value of a value table outside the range too: such a
+    value takes the cantools path). ``None`` (use cantools) for any other message."""
+    fields = []
+    for sig in message.signals:
+        if (
+            sig.byte_order != "little_endian"
+            or sig.is_float
+            or sig.is_signed
+            or sig.scale != 1
+            or sig.offset != 0
+            or sig.start + sig.length > 8 * message.length
+        ):
+            return None
+        if sig.name == CRC_SIGNAL:
+            continue
+        lo = 0 if sig.minimum is None else max(0, math.ceil(sig.minimum))
+        top = (1 << sig.length) - 1
+        hi = top if sig.maximum is None else min(top, math.floor(sig.maximum))
+        fields.append((sig.name, sig.start, lo, hi))
+    return tuple(fields)
 
 
 class Protocol:
