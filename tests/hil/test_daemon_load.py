@@ -65,10 +65,16 @@ def test_loaded_bus_misses_no_detection(
         obs.wait_cycle(next_arming - gap + r.ROBOT_HZ // 5, 120)
         since = time.time()
         rig.cansend(rig.command(CommandCode.RESET, counter=i + 1))
-        assert obs.robot_cycles() < next_arming, "RESET too late: the daemon lags the robot"
+        # Sent in the unarmed gap on an idle host. A loaded host delays the stop frame (the
+        # emulated daemon lags the robot), so the RESET may follow the next arming; it must
+        # still come a second of robot time before the next contact, to leave the warm-up
+        # (0.5 s) behind before the contact.
+        next_contact = log.contact(i + 1)
+        assert next_contact is not None
+        assert obs.robot_cycles() < next_contact - r.ROBOT_HZ, "RESET too late for the contact"
         _, status = obs.wait_status(lambda s, c=i + 1: s.last_command_counter == c, 60, since=since)
         assert status.last_command_result is CommandResult.ACCEPTED, status
-        assert status.state is DaemonState.IDLE, status
+        assert status.state in (DaemonState.IDLE, DaemonState.MONITORING), status
         if load is None:  # from now to the end of the test
             gap_ms = f"{1000 / load_hz:.3f}"
             load = rig.process(
