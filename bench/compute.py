@@ -782,20 +782,12 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def _worker_config(tmp: Path, channel: str) -> Any:
-    from dataclasses import replace
+    """The daemon latency bench's robot config (ns12, virtual bus, a 1 s input timeout so that
+    a scheduling stall of the producer is not an input-loss fault; a real loss shows as dropped
+    frames)."""
+    from bench.daemon_latency import _config
 
-    from vcs_edge.config import load_config
-
-    config = load_config(CONFIG)
-    # A generous input timeout: a scheduling stall of the producer (another job on the shared
-    # machine) must not become an input-loss fault; a real loss shows as dropped frames.
-    return replace(
-        config,
-        supervision=replace(config.supervision, input_timeout_s=1.0),
-        bus=replace(config.bus, interface="virtual", channel=channel, bitrate=None),
-        state=replace(config.state, dir=tmp / "state"),
-        events=replace(config.events, dir=tmp / "events"),
-    )
+    return _config(tmp, channel)
 
 
 # ------------------------------------------------------------------ sustained input: search
