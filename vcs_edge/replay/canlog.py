@@ -1,11 +1,13 @@
 """Replay of recorded CAN traffic through the daemon's own decode -> pair -> detect path.
 
 Reads python-can log formats (``.log`` candump, ``.asc``, ``.blf``, ``.trc``, and python-can's
-CSV with ``fmt="csv"``) and feeds every frame to a :class:`~vcs_edge.pipeline.Pipeline`, as the
-daemon does. Valid ADAPT_REQ command frames in the log are applied (E2E-checked like the
-daemon); the other commands (RESET, MUTE, ...) act on the daemon's state machine and are
-ignored here. Unarmed samples are not given to the detector, and each arming restarts its
-signal chain, exactly as in the daemon. Times are the frame timestamps as recorded.
+CSV with ``fmt="csv"``; ``.log`` through :mod:`vcs_edge.replay.candump`, python-can's messages
+with a fast path for classic data frames) and feeds every frame to a
+:class:`~vcs_edge.pipeline.Pipeline`, as the daemon does. Valid ADAPT_REQ command frames in the
+log are applied (E2E-checked like the daemon); the other commands (RESET, MUTE, ...) act on the
+daemon's state machine and are ignored here. Unarmed samples are not given to the detector, and
+each arming restarts its signal chain, exactly as in the daemon. Times are the frame timestamps
+as recorded.
 """
 
 from __future__ import annotations
@@ -24,10 +26,15 @@ from vcs_edge.detector.events import EventMerger
 from vcs_edge.errors import InputError
 from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
 from vcs_edge.pipeline import Pipeline, Step
+from vcs_edge.replay.candump import CandumpLogReader
 from vcs_edge.replay.state_file import load_state_file, save_state_file
 from vcs_edge.replay.tabular import ReplaySummary
 
 FORMATS = ("log", "asc", "blf", "trc", "csv")
+
+#: Read ``.log`` (candump -L) with :class:`~vcs_edge.replay.candump.CandumpLogReader`, whose
+#: messages equal python-can's; ``False`` uses :class:`can.CanutilsLogReader` itself.
+FAST_CANDUMP = True
 
 
 @dataclass(frozen=True)
@@ -62,7 +69,7 @@ def _reader(path: Path, fmt: str | None) -> Any:
     if fmt not in FORMATS:
         raise InputError(f"unknown CAN log format {fmt!r}", path=str(path))
     readers = {
-        "log": can.CanutilsLogReader,
+        "log": CandumpLogReader if FAST_CANDUMP else can.CanutilsLogReader,
         "asc": can.ASCReader,
         "blf": can.BLFReader,
         "trc": can.TRCReader,
