@@ -241,11 +241,14 @@ def test_bus_fault_while_unarmed_is_recorded_without_latching(rig):
     assert rig.stops() == []
     assert rig.daemon.counts["bus_faults"] == 1 and rig.daemon.counts["bus_faults_unarmed"] == 1
     assert "bus_faults=1" in rig.daemon.status_line()
-    bus_off(rig)  # the same outage: not a second fault
+    bus_off(rig)  # the same outage (no send has succeeded since): not a second fault
     assert rig.daemon.counts["bus_faults"] == 1
+    rig.run(0.3, armed=False)  # status frames go out: the outage is over
+    bus_off(rig)  # a new one, hours later say: counted and recorded again
+    assert rig.daemon.counts["bus_faults"] == 2 and rig.daemon.state is DaemonState.IDLE
     rig.daemon.recorder.flush()
     metas = [read_meta(p) for p in event_files(rig.config.events.dir)]
-    assert [(m["kind"], m["state_after"]) for m in metas] == [("fault-bus", "IDLE")]
+    assert [(m["kind"], m["state_after"]) for m in metas] == [("fault-bus", "IDLE")] * 2
     # Armed, a failing bus is a FAULT with its stop.
     warm(rig)
     bus_off(rig)

@@ -407,6 +407,7 @@ class Daemon:
             log.warning("MUTED for at most %.1f s", self.config.supervision.mute_max_s)
         if Action.CLEAR_STOP in actions:
             self.last_stop_reason = None
+            self._outage = False  # a bus still failing after a RESET is a new bus fault
             pending = self._pending_stop
             if pending is not None:
                 self._pending_stop = None
@@ -528,8 +529,8 @@ class Daemon:
         except (can.CanError, OSError) as exc:
             self._send_failed(now, exc, stop)
             return False
-        if not self.bus_works:
-            self._send_ok(now)
+        if not self.bus_works or self._outage:
+            self._send_ok(now)  # also ends an outage whose fault was not a failed send
         return True
 
     def _send_failed(self, now: float, exc: BaseException, stop: bool) -> None:
