@@ -827,15 +827,27 @@ class Rig:
         self.can_iface = iface
         self.iface: str = iface.name
         self.tmp = tmp
+        self._old_alarm: Any = None
         self.limit = limit
         self.procs: list[Proc] = []
         self.observers: list[Observer] = []
         self.recorders: list[Recorder] = []
         self._sysctl: dict[str, str] = {}
-        self._old_alarm: Any = None
         self.base = load_config(write_config(tmp, self.iface, name="base.yaml"))
         self.protocol = self.base.protocol_frames()
         self.codec = self.base.codec()
+
+    @property
+    def limit(self) -> float | None:
+        """The host-side time limit in seconds (``None``: none). Set inside a test (the long
+        variants), it re-arms the running timer, or cancels it."""
+        return self._limit
+
+    @limit.setter
+    def limit(self, value: float | None) -> None:
+        self._limit = value
+        if self._old_alarm is not None:  # armed by __enter__
+            signal.setitimer(signal.ITIMER_REAL, value or 0)
 
     # --- context --------------------------------------------------------------------------
 
