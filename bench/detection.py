@@ -321,7 +321,7 @@ def baseline_signals(spec: RunSpec, data: RunData, plan: Plan) -> dict[str, np.n
         momentum.MujocoDynamics(cm.model), data.q, data.qd, data.i * cm.k_torque, cm.friction
     )
     for k_o in sorted({plan.k_o, *plan.k_o_sweep}):
-        r = momentum.residual(data.t, terms, k_o)
+        r = momentum.aligned(momentum.residual(data.t, terms, k_o))
         out[_momentum_name(k_o)] = np.abs(r / cm.k_torque)  # in A, like R
     return out
 

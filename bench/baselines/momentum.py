@@ -168,8 +168,8 @@ def residual(t: FloatArray, terms: ObserverTerms, k_o: float) -> FloatArray:
 
     Sample convention of the simulator: q_k, q̇_k are read at t_k, and the measured current of
     sample k is the drive's current at the end of cycle k, i.e. the torque over [t_k, t_k+1].
-    So r_k+1 uses I_k and q_k+1: the residual at sample k is causal, one sample behind the
-    detector's residue on the same row (1 ms at 1 kHz).
+    So r_k+1 uses I_k and q_k+1; :func:`aligned` puts it on row k, the detector's convention
+    (a decision on row k is known at t_k+1).
 
     Discretisation: over one interval the momentum balance gives the mean external torque
     τ̄_ext = (p_k+1 − p_k)/T − (τ_k − β̄ − F̂̄) (trapezoid on β and F̂, which change with q, q̇),
@@ -192,6 +192,17 @@ def residual(t: FloatArray, terms: ObserverTerms, k_o: float) -> FloatArray:
     for k in range(n_samples - 1):
         r[k + 1] = decay[k] * r[k] + (1.0 - decay[k]) * ext[k]
     return r
+
+
+def aligned(r: FloatArray) -> FloatArray:
+    """The residual on the detector's row convention: row k holds r_k+1, the first value that
+    knows cycle k (I_k, q_k+1), known at t_k+1 like the detector's decision on row k. Scored
+    unshifted, a trip on the first-contact row would be a pre-contact value counted as a
+    detection, and every detection would be charged one period too many. The last row repeats
+    (nothing is known after the run)."""
+    if len(r) < 2:
+        return r.copy()
+    return np.concatenate([r[1:], r[-1:]], axis=0)
 
 
 def check_against_feedforward(

@@ -185,3 +185,17 @@ def test_rebuilt_controller_model_reproduces_the_simulators_feedforward() -> Non
         Simulation.from_scenario("paper-top-bottom-eos", rate_hz=100.0, model_seed=7).config
     )
     assert momentum.check_against_feedforward(other, ref.q[k], ref.qd[k], ref.qdd[k], idm) > 1e-3
+
+
+def test_aligned_residual_puts_the_first_value_that_knows_a_cycle_on_its_row() -> None:
+    # A contact within cycle k0 is first seen by r_k0+1 (I_k0, q_k0+1): aligned, it is on row
+    # k0, so a trip there is scored like the detector's (stop at t_k0 + T), and row k0 - 1 still
+    # holds only pre-contact information.
+    k0 = 5
+    r = np.zeros((10, 2))
+    r[k0 + 1 :, 1] = 1.0
+    a = momentum.aligned(r)
+    assert a.shape == r.shape
+    assert np.flatnonzero(a[:, 1] > 0.5)[0] == k0
+    assert np.all(a[:k0] == 0.0)
+    assert a[-1, 1] == r[-1, 1]
