@@ -243,8 +243,12 @@ def test_bus_fault_while_unarmed_is_recorded_without_latching(rig):
     assert "bus_faults=1" in rig.daemon.status_line()
     bus_off(rig)  # the same outage (no send has succeeded since): not a second fault
     assert rig.daemon.counts["bus_faults"] == 1
-    rig.run(0.3, armed=False)  # status frames go out: the outage is over
-    bus_off(rig)  # a new one, hours later say: counted and recorded again
+    for _ in range(5):  # an error storm: bus-offs 0.1 s apart while status frames go out
+        rig.run(0.1, armed=False)
+        bus_off(rig)
+    assert rig.daemon.counts["bus_faults"] == 1  # one outage, one fault, one event
+    rig.run(1.2, armed=False)  # status frames go out and the bus is quiet: the outage is over
+    bus_off(rig)  # a new one: counted and recorded again
     assert rig.daemon.counts["bus_faults"] == 2 and rig.daemon.state is DaemonState.IDLE
     rig.daemon.recorder.flush()
     metas = [read_meta(p) for p in event_files(rig.config.events.dir)]

@@ -55,6 +55,10 @@ log = logging.getLogger("vcs_edge.daemon")
 _SUPERVISED = (DaemonState.MONITORING, DaemonState.LEARNING, DaemonState.MUTED)
 _LATCHED = (DaemonState.COLLISION, DaemonState.FAULT)
 STOP_RETRY_S = 0.01  # a pending stop frame's first copy is tried again this often
+# A bus fault that was not a failed send (bus-off, error-frame rate) ends its outage once the
+# bus sends and has been free of findings this long (the error-rate window), so that an error
+# storm is one fault and one event, not one per status frame.
+OUTAGE_QUIET_S = 1.0
 _LEARNING = (DetSensitivity.INIT, DetSensitivity.LEARNING)
 _SAMPLE_STATE = {
     Input.SAMPLE_UNARMED: DaemonState.IDLE,
@@ -162,6 +166,7 @@ class Daemon:
         self._send_fail_run = 0
         self._last_rx = 0.0  # clock time of the last received frame, or of the bus opening
         self._outage = False
+        self._outage_seen = -float("inf")  # the latest bus-fault finding
         self._pending_bus_fault: str | None = None  # raised by the next poll()
         self._status_counter = 0
         self._counters_counter = 0
@@ -325,6 +330,7 @@ class Daemon:
     def bus_fault(self, now: float, detail: str) -> None:
         """A bus fault (FAULT_BUS). Further findings of the same outage (until a send succeeds
         again, or a RESET) are logged, not counted as faults again."""
+        self._outage_seen = now
         if self._outage and (self.state in _LATCHED or not self._armed):
             self._ratelog.log(logging.ERROR, "bus-outage", now, "bus still failing: %s", detail)
             return
@@ -529,8 +535,10 @@ class Daemon:
         except (can.CanError, OSError) as exc:
             self._send_failed(now, exc, stop)
             return False
-        if not self.bus_works or self._outage:
-            self._send_ok(now)  # also ends an outage whose fault was not a failed send
+        if not self.bus_works:
+            self._send_ok(now)
+        elif self._outage and now - self._outage_seen >= OUTAGE_QUIET_S:
+            self._outage = False  # a bus-off or error-rate outage: the bus sends and is quiet
         return True
 
     def _send_failed(self, now: float, exc: BaseException, stop: bool) -> None:
