@@ -85,6 +85,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vcs_edge import _build
+
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "ns12.yaml"
 RESULTS = ROOT / "bench" / "results" / "compute.json"
@@ -320,6 +322,20 @@ def table(report: Report) -> list[str]:
 # ------------------------------------------------------------------ detector step
 
 
+def _pure_step_us(n_joints: int, duration_s: float, repeats: int) -> float:
+    """The same step timing on the pure-Python build (a subprocess, VCS_EDGE_PURE_PYTHON=1)."""
+    code = (
+        "import statistics; from bench.detector_step import _rows, _time_step; "
+        f"rows = _rows({n_joints}, {duration_s}); "
+        f"print(statistics.median(_time_step(rows, {n_joints}) for _ in range({repeats})))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], env={**os.environ, _build.PURE_ENV: "1"},
+        cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, check=True,
+    )
+    return float(out.stdout.split()[-1])
+
+
 def section_detector(report: Report, duration_s: float, repeats: int) -> None:
     from bench.detector_step import _rows, _time_floor, _time_step
 
@@ -327,6 +343,21 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
         rows = _rows(nj, duration_s)
         step = statistics.median(_time_step(rows, nj) for _ in range(repeats))
         floor = statistics.median(_time_floor(rows, nj) for _ in range(repeats))
+        if _build.IS_COMPILED:
+            # Side by side in this run: the compiled build against its pure-Python source.
+            pure = _pure_step_us(nj, duration_s, repeats)
+            report.details[f"detector_{nj}j_pure_python"] = {"step_us": pure}
+            report.add(
+                Figure(
+                    f"detector_step_{nj}j_pure_us",
+                    f"detector step, {nj} joints, pure-Python build",
+                    "µs",
+                    pure,
+                    step,
+                    "the compiled build (mypyc), this run",
+                    note="the ratio is the compiled build's speed-up",
+                )
+            )
         report.details[f"detector_{nj}j"] = {
             "step_us": step,
             "floor_us": floor,
@@ -1149,6 +1180,7 @@ def run(quick: bool, sections: Iterable[str], hil: bool) -> Report:
         "git": _git_rev(),
         "quick": quick,
         "command": "python -m bench.compute " + " ".join(sys.argv[1:]),
+        "build": _build.describe(),
         "load_start": _load(),
         "section_load": {},
         "section_seconds": {},
@@ -1184,7 +1216,7 @@ def markdown(report: Report) -> str:
     lines = [
         f"Measured {m['date']} at {m['git']} (`{m['command']}`), Python {m['python']}, "
         f"{m['cores']} cores shared with other jobs; load average (1/5/15 min) "
-        f"{m['load_start']} at the start, {m['load_end']} at the end.",
+        f"{m['load_start']} at the start, {m['load_end']} at the end; {m['build']}.",
         "",
         *table(report),
         "",
@@ -1210,7 +1242,8 @@ def main(argv: list[str] | None = None) -> int:
     report = run(args.quick, sections, args.hil)
     print("\n".join(table(report)))
     print(
-        f"load average {report.meta['load_start']} → {report.meta['load_end']} "
+        f"{report.meta['build']}; load average {report.meta['load_start']} → "
+        f"{report.meta['load_end']} "
         f"on {report.meta['cores']} cores; sections {report.meta['section_seconds']} s"
     )
     missed = [f.label for f in report.figures if f.met is False]

@@ -1,6 +1,7 @@
 """Detection quality on the simulator: the paper's Tables 1–4 and the model-based baselines.
 
-    python -m bench.detection [--quick] [--seeds N] [--rate HZ] [--workers N] [--json PATH]
+    python -m bench.detection [--quick] [--robot ARM] [--seeds N] [--rate HZ] [--workers N]
+                              [--json PATH]
                               [--img-dir DIR] [--cache-dir DIR] [--no-cache] [--no-plots]
                               [--no-closed-loop] [--fixed-model]
 
@@ -125,6 +126,7 @@ class Plan:
     closed_loop: bool = True
     vary_model: bool = True  # seed i is also robot i: the controller model's error draw
     params: DetectorParams = field(default=DEFAULT)
+    arm: str = "ns12"  # the simulated arm (vcs_edge.sim.arms): ns12, puma560, cobot6
 
     @property
     def scenarios(self) -> tuple[str, ...]:
@@ -135,11 +137,13 @@ class Plan:
         return MODEL_SEED0 + i if self.vary_model else None
 
     def collision_spec(self, scenario: str, i: int) -> RunSpec:
-        return RunSpec(scenario, self.seeds[i], self.rate_hz, self.collision_s, True, self.robot(i))
+        return RunSpec(
+            scenario, self.seeds[i], self.rate_hz, self.collision_s, True, self.robot(i), self.arm
+        )
 
     def free_spec(self, scenario: str, i: int) -> RunSpec:
         return RunSpec(
-            scenario, self.free_seeds[i], self.rate_hz, self.free_s, False, self.robot(i)
+            scenario, self.free_seeds[i], self.rate_hz, self.free_s, False, self.robot(i), self.arm
         )
 
 
@@ -166,11 +170,14 @@ class RunSpec:
     duration_s: float
     collision: bool
     model_seed: int | None = None  # the controller model's error draw (None: default)
+    arm: str = "ns12"
 
     def overrides(self) -> dict[str, Any]:
         out: dict[str, Any] = {} if self.collision else {"collision": False}
         if self.model_seed is not None:
             out["model_seed"] = self.model_seed
+        if self.arm != "ns12":
+            out["arm"] = self.arm
         return out
 
     def config(self) -> Any:
@@ -187,14 +194,14 @@ class RunSpec:
 
 def robot_program(spec: RunSpec) -> str:
     """Program and robot: what a per-installation threshold is tuned for."""
-    return f"{program_key(spec.scenario, spec.rate_hz)}/robot{spec.model_seed}"
+    return f"{program_key(spec.scenario, spec.rate_hz, spec.arm)}/robot{spec.model_seed}"
 
 
-def program_key(scenario: str, rate_hz: float) -> str:
+def program_key(scenario: str, rate_hz: float, arm: str = "ns12") -> str:
     """The collision-free program a scenario runs (its twin without the obstacle)."""
     from vcs_edge.sim import build_config
 
-    cfg = build_config(scenario, rate_hz=rate_hz, collision=False)
+    cfg = build_config(scenario, rate_hz=rate_hz, collision=False, arm=arm)
     return hashlib.sha256(repr(cfg.program).encode()).hexdigest()[:12] + f"@{cfg.arm}"
 
 
@@ -493,7 +500,7 @@ def _map(fn: Callable[[Any], Any], jobs: list[Any], workers: int) -> list[Any]:
 def evaluate(plan: Plan, workers: int = 2, cache: bool = True) -> dict[str, Any]:
     """The whole benchmark; returns the report (JSON-ready)."""
     t_start = time.perf_counter()
-    programs = {name: program_key(name, plan.rate_hz) for name in plan.scenarios}
+    programs = {name: program_key(name, plan.rate_hz, plan.arm) for name in plan.scenarios}
     # one collision-free twin per program (materials share top→bottom NR's)
     twin_of: dict[str, str] = {}
     for name in plan.scenarios:
@@ -758,7 +765,8 @@ def render(report: dict[str, Any]) -> str:
     plan = meta["plan"]
     n = len(plan["seeds"])
     lines = [
-        f"bench.detection  {meta['date_utc']}  {meta['machine']}  rate {plan['rate_hz']:g} Hz, "
+        f"bench.detection  {meta['date_utc']}  {meta['machine']}  arm {plan.get('arm', 'ns12')}, "
+        f"rate {plan['rate_hz']:g} Hz, "
         f"seeds {plan['seeds']}, free seeds {plan['free_seeds']}, controller-model seeds "
         f"{plan['robots']}  wall {meta.get('wall_s')} s",
         "",
@@ -900,12 +908,12 @@ def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -
     res = run_detector(data, plan.params, adaptive=True)
     hi = int(np.searchsorted(data.t, 15.0))
     fig = figure(
-        {"kind": "collision-free run, adaptive mode", "robot": "ns12 (simulated)"},
+        {"kind": "collision-free run, adaptive mode", "robot": f"{plan.arm} (simulated)"},
         _arrays(res, 0, hi),
         joints=[1, 2, 3],
         title=f"Fig. 11 analogue: {name11} without the box, seed {free_seed}",
     )
-    out.append(_save(fig, img_dir / "bench-fig11-learning.png"))
+    out.append(_save(fig, img_dir / _image("bench-fig11-learning", plan)))
 
     # Fig. 14: joint 2 through the adaptation phase up to the collision and its trip
     name14 = "paper-top-bottom-eos" if "paper-top-bottom-eos" in plan.scenarios else plan.table1[0]
@@ -913,7 +921,7 @@ def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -
     res = run_detector(data, plan.params, adaptive=True)
     k0 = data.first_contact_sample or 0
     trips = np.flatnonzero(res.collision[k0:].any(axis=1))
-    meta: dict[str, Any] = {"kind": "collision, adaptive mode", "robot": "ns12 (simulated)"}
+    meta: dict[str, Any] = {"kind": "collision, adaptive mode", "robot": f"{plan.arm} (simulated)"}
     if len(trips):
         k = k0 + int(trips[0])
         meta.update(t=float(data.t[k]), joints=[j + 1 for j in np.flatnonzero(res.collision[k])])
@@ -926,11 +934,16 @@ def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -
         marks={"first contact": float(data.first_contact_t or math.nan)},
         title=f"Fig. 14 analogue: {name14}, seed {seed}, joint 2",
     )
-    out.append(_save(fig, img_dir / "bench-fig14-adaptation.png"))
+    out.append(_save(fig, img_dir / _image("bench-fig14-adaptation", plan)))
 
     out.append(_plot_materials(report, plan, img_dir, cache))
     out.append(_plot_bars(report, plan, img_dir))
     return out
+
+
+def _image(stem: str, plan: Plan) -> str:
+    """PNG name: the ns12 figures keep their names, another arm's carry its name."""
+    return f"{stem}.png" if plan.arm == "ns12" else f"{stem}-{plan.arm}.png"
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -981,7 +994,7 @@ def _plot_materials(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bo
     fig.suptitle(
         f"Fig. 15 analogue: current during the contact, top→bottom NR, seed {seed}", fontsize=10
     )
-    return _save(fig, img_dir / "bench-fig15-materials.png")
+    return _save(fig, img_dir / _image("bench-fig15-materials", plan))
 
 
 def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
@@ -1026,13 +1039,19 @@ def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
         f"of {n} seed{'s' if n > 1 else ''}",
         fontsize=10,
     )
-    return _save(fig, img_dir / "bench-detection-times.png")
+    return _save(fig, img_dir / _image("bench-detection-times", plan))
 
 
 def main(argv: list[str] | None = None) -> int:
     global CACHE_DIR
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="CI smoke: 250 Hz, 1 seed, 3 scenarios")
+    ap.add_argument(
+        "--robot",
+        default="ns12",
+        help="simulated arm: ns12 (default), puma560 or cobot6 (the real-calibrated cobot); "
+        "another arm's report and figures carry its name",
+    )
     ap.add_argument("--seeds", type=int, default=None, help="number of collision seeds")
     ap.add_argument("--rate", type=float, default=None, help="sample rate, Hz")
     ap.add_argument("--workers", type=int, default=2)
@@ -1068,12 +1087,17 @@ def main(argv: list[str] | None = None) -> int:
         )
     if args.rate is not None:
         plan = replace(plan, rate_hz=args.rate)
+    if args.robot != "ns12":
+        from vcs_edge.sim.arms import arm_spec
+
+        plan = replace(plan, arm=arm_spec(args.robot).name)
     if args.no_closed_loop:
         plan = replace(plan, closed_loop=False)
     if args.fixed_model:
         plan = replace(plan, vary_model=False)
     out_dir = Path(tempfile.mkdtemp(prefix="vcs-detection-")) if args.quick else None
-    json_path = args.json or (out_dir / "detection.json" if out_dir else RESULTS)
+    results = RESULTS if plan.arm == "ns12" else RESULTS.with_name(f"detection-{plan.arm}.json")
+    json_path = args.json or (out_dir / results.name if out_dir else results)
     img_dir = args.img_dir or (out_dir if out_dir else IMG_DIR)
     cache = not args.no_cache
     if args.cache_dir is not None:

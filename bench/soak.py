@@ -1,6 +1,7 @@
 """False-alarm soak: hours of collision-free cyclic work, basic and adaptive detectors side by side.
 
-    python -m bench.soak [--quick] [--hours H] [--runs N] [--workers W] [--rate HZ] [--out FILE]
+    python -m bench.soak [--quick] [--robot ARM] [--hours H] [--runs N] [--workers W] [--rate HZ]
+                         [--out FILE]
     python -m bench.soak --restart-cold [--warm-min M] [--cold-min M] [--runs N] [--workers W]
 
 Each run simulates the ``soak`` preset (the left→right NR line, friction warming up from a cold
@@ -64,8 +65,8 @@ from pathlib import Path
 from typing import Any
 
 from vcs_edge.detector import Detector, DetectorParams
-from vcs_edge.detector.detector import DetectorState
 from vcs_edge.detector.motion import MOVING
+from vcs_edge.detector.values import DetectorState
 
 MODES = ("basic", "adaptive")
 REARM_S = 0.5
@@ -85,6 +86,13 @@ IMG_BIAS = Path("docs/img/soak-coll-bias.png")
 IMG_MARGIN = Path("docs/img/soak-margin.png")
 RESTART_OUT = Path("bench/results/soak-restart.json")
 IMG_RESTART = Path("docs/img/soak-restart.png")
+
+
+def named(path: Path, arm: str) -> Path:
+    """A result or figure path: the ns12 files keep their names, another arm's carry its name."""
+    return path if arm == "ns12" else path.with_name(f"{path.stem}-{arm}{path.suffix}")
+
+
 WARM_START_S = 4 * 3600.0
 """Phase A of --restart-cold: this much warm-up already done (5 τ of ThermalDrift: fully warm)."""
 COMMISSION_S = 600.0
@@ -107,10 +115,16 @@ class RunSpec:
     rate_hz: float
     trace_every_s: float
     scenario: str = "soak"
+    arm: str = "ns12"  # the simulated arm (vcs_edge.sim.arms)
 
 
 def plan_runs(
-    hours: float, runs: int, rate_hz: float, trace_every_s: float, seed0: int = 1
+    hours: float,
+    runs: int,
+    rate_hz: float,
+    trace_every_s: float,
+    seed0: int = 1,
+    arm: str = "ns12",
 ) -> list[RunSpec]:
     """``runs`` equal runs over ``hours`` in total: payload +10/−10 % alternating, and a new
     controller-model draw (``model_seed``) every two runs, so each model error sees both signs."""
@@ -127,6 +141,7 @@ def plan_runs(
                 duration_s=each,
                 rate_hz=rate_hz,
                 trace_every_s=trace_every_s,
+                arm=arm,
             )
         )
     return out
@@ -296,6 +311,7 @@ def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) 
         rate_hz=spec.rate_hz,
         payload_error_pct=spec.payload_error_pct,
         model_seed=spec.model_seed,
+        arm=spec.arm,
     )
     n = sim.n_joints
     thermal = sim.config.effects.thermal
@@ -585,6 +601,7 @@ class RestartSpec:
     warm_start_s: float = WARM_START_S
     seed_b: int = 0
     scenario: str = "soak"
+    arm: str = "ns12"
 
 
 def plan_restart(
@@ -595,6 +612,7 @@ def plan_restart(
     trace_every_s: float,
     seed0: int = 1,
     commission_s: float = COMMISSION_S,
+    arm: str = "ns12",
 ) -> list[RestartSpec]:
     """The soak's robots (``plan_runs``: payload ±10 %, model draws, noise seeds) for a restart."""
     return [
@@ -609,8 +627,9 @@ def plan_restart(
             trace_every_s=trace_every_s,
             commission_s=commission_s,
             seed_b=s.seed + B_SEED_OFFSET,
+            arm=arm,
         )
-        for s in plan_runs(1.0, runs, rate_hz, trace_every_s, seed0)
+        for s in plan_runs(1.0, runs, rate_hz, trace_every_s, seed0, arm)
     ]
 
 
@@ -634,6 +653,7 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
         "rate_hz": spec.rate_hz,
         "payload_error_pct": spec.payload_error_pct,
         "model_seed": spec.model_seed,
+        "arm": spec.arm,
     }
     # phase A: a warm robot, the adaptive detector learns at cycle 1, |R| commissions constants
     sim = Simulation.from_scenario(
@@ -936,7 +956,9 @@ def _restart_summary(result: dict[str, Any]) -> str:
 def main_restart(args: argparse.Namespace, params: DetectorParams, command: str) -> int:
     if args.quick:
         # A: warm-up, request at 3 s, learning to 12 s, 3 s adapting; B: 15 s, constants at 5 s
-        specs = plan_restart(2, 15.0, 15.0, args.rate, 1.0, args.seed, commission_s=5.0)
+        specs = plan_restart(
+            2, 15.0, 15.0, args.rate, 1.0, args.seed, commission_s=5.0, arm=args.robot
+        )
     else:
         specs = plan_restart(
             args.runs,
@@ -945,6 +967,7 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
             args.rate,
             args.trace_every,
             args.seed,
+            arm=args.robot,
         )
     if args.only:
         wanted = set(args.only.split(","))
@@ -971,6 +994,7 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
         "warm_s": specs[0].warm_s,
         "cold_s": specs[0].cold_s,
         "warm_start_s": specs[0].warm_start_s,
+        "arm": args.robot,
         "detector_config": str(args.config),
         "detector_params": params.as_dict(),
         "seeds": {s.run_id: {"a": s.seed, "b": s.seed_b, "model": s.model_seed} for s in specs},
@@ -988,14 +1012,15 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
             },
         }
     print(_restart_summary(result))
-    out = args.out if args.out is not None or args.quick else RESTART_OUT
+    out = args.out if args.out is not None or args.quick else named(RESTART_OUT, args.robot)
     plot_dir = args.plot_dir if args.plot_dir is not None or args.quick else IMG_RESTART.parent
     if out is not None:
         _write_json(out, result)
         print(f"wrote {out}")
     if plot_dir is not None:
-        plot_restart(result, plot_dir / IMG_RESTART.name)
-        print(f"wrote {plot_dir / IMG_RESTART.name}")
+        img = named(IMG_RESTART, args.robot).name
+        plot_restart(result, plot_dir / img)
+        print(f"wrote {plot_dir / img}")
     bad = sum(r["phase_b"]["contact_samples"] for r in runs)
     if bad:
         print(f"error: {bad} contact samples in a collision-free restart", file=sys.stderr)
@@ -1137,6 +1162,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trace-every", type=float, default=30.0, help="trace period, s")
     parser.add_argument("--seed", type=int, default=1, help="noise seed of the first run")
     parser.add_argument("--config", type=Path, default=CONFIG, help="robot YAML (detector)")
+    parser.add_argument(
+        "--robot",
+        default="ns12",
+        help="simulated arm: ns12 (default), puma560 or cobot6 (the real-calibrated cobot); "
+        "another arm's results and figures carry its name",
+    )
     parser.add_argument("--out", type=Path, default=None, help=f"JSON result (full: {OUT})")
     parser.add_argument(
         "--plot-dir", type=Path, default=None, help="directory of the figures (full: docs/img)"
@@ -1179,6 +1210,11 @@ def main(argv: list[str] | None = None) -> int:
         help="restart: the soak result whose traces test a cold-commissioned constant",
     )
     args = parser.parse_args(argv)
+    from vcs_edge.sim.arms import arm_spec
+
+    args.robot = arm_spec(args.robot).name  # a one-line ConfigError for an unknown arm
+    if args.robot != "ns12" and args.soak_result == OUT:
+        args.soak_result = named(OUT, args.robot)
     command = "python -m bench.soak " + shlex.join(sys.argv[1:] if argv is None else argv)
 
     if args.replot is not None:
@@ -1195,14 +1231,15 @@ def main(argv: list[str] | None = None) -> int:
         return main_restart(args, params, command)
     if args.quick:
         # 2 runs of 27 s: warm-up, the request at 3 s, 3 learning cycles, 3 adapting cycles
-        specs = plan_runs(2 * 27.0 / 3600.0, 2, args.rate, 5.0, args.seed)
+        specs = plan_runs(2 * 27.0 / 3600.0, 2, args.rate, 5.0, args.seed, args.robot)
     else:
-        specs = plan_runs(args.hours, args.runs, args.rate, args.trace_every, args.seed)
+        specs = plan_runs(args.hours, args.runs, args.rate, args.trace_every, args.seed, args.robot)
     if args.only:
         wanted = set(args.only.split(","))
         specs = [s for s in specs if s.run_id in wanted]
-    out = args.out if args.out is not None or args.quick else OUT
+    out = args.out if args.out is not None or args.quick else named(OUT, args.robot)
     plot_dir = args.plot_dir if args.plot_dir is not None or args.quick else IMG_BIAS.parent
+    img_bias, img_margin = named(IMG_BIAS, args.robot).name, named(IMG_MARGIN, args.robot).name
 
     partial = args.partial_dir
     if args.from_partials is not None:
@@ -1239,6 +1276,7 @@ def main(argv: list[str] | None = None) -> int:
         "rate_hz": args.rate,
         "rearm_s": REARM_S,
         "request_cycle": REQUEST_CYCLE,
+        "arm": args.robot,
         "detector_config": str(args.config),
         "detector_params": params.as_dict(),
         "seeds": [s.seed for s in specs],
@@ -1250,8 +1288,8 @@ def main(argv: list[str] | None = None) -> int:
         _write_json(out, result)
         print(f"wrote {out}")
     if plot_dir is not None:
-        plot(result, plot_dir / IMG_BIAS.name, plot_dir / IMG_MARGIN.name)
-        print(f"wrote {plot_dir / IMG_BIAS.name}, {plot_dir / IMG_MARGIN.name}")
+        plot(result, plot_dir / img_bias, plot_dir / img_margin)
+        print(f"wrote {plot_dir / img_bias}, {plot_dir / img_margin}")
     bad = result["merged"]["contact_samples"]
     if bad:
         print(f"error: {bad} contact samples in a collision-free soak", file=sys.stderr)

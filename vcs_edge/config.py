@@ -14,6 +14,7 @@ Every key is documented in docs/configuration.md.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -107,6 +108,10 @@ class SupervisionConfig:
     bus_fault_reaction: Reaction = Reaction.STOP
     internal_fault_reaction: Reaction = Reaction.STOP
     mute_max_s: float = 60.0
+    mute_budget_s: float = 60.0
+    """Muted seconds allowed in any window of ``mute_window_s`` (UNMUTE + MUTE cannot renew
+    a mute for ever); a MUTE past it is refused."""
+    mute_window_s: float = 600.0
     reconnect_min_s: float = 0.1
     reconnect_max_s: float = 5.0
     error_frames_fault: int = 0
@@ -122,6 +127,9 @@ class SupervisionConfig:
 class StateConfig:
     dir: Path
     save_interval_s: float = 60.0
+    coll_bias_max_a: float = 10.0
+    """A state file with a larger bias value (Coll_bias, Coll_bias0, target, Coll_ident) is
+    rejected as corrupt: a learned bias blinds the monitor up to its value."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -214,23 +222,55 @@ class _Marks:
             p = p[:cut]
 
 
+#: Bounds on a config file, so that loading one ends in a clear error (exit 2) well inside the
+#: unit's start timeout, whatever the file: a robot config is a few kB, a dozen levels deep,
+#: a few hundred values. Aliases are allowed, but count as the copies they expand to.
+MAX_CONFIG_BYTES = 64 * 1024  # PyYAML composes 64 KiB of dense flow lists in a few seconds
+MAX_DEPTH = 32
+MAX_VALUES = 100_000
+MAX_INTEGER = 2**63  # no key takes more; beyond, float() overflows or int() refuses the digits
+
+
 def _compose(text: str, file: str) -> tuple[Any, _Marks]:
     loader = yaml.SafeLoader(text)
     marks = _Marks()
+    count = 0
     try:
-        node = loader.get_single_node()
+        try:
+            node = loader.get_single_node()
+        except RecursionError:  # PyYAML's composer recurses per level
+            raise ConfigError(
+                f"nested too deep (expected at most {MAX_DEPTH} levels)", path=file
+            ) from None
         if node is None:
             raise ConfigError("the file is empty; expected a mapping", path=file, line=1)
 
-        def build(n: yaml.Node, path: str) -> Any:
-            marks.value_line[path] = n.start_mark.line + 1
+        def build(n: yaml.Node, path: str, depth: int = 0) -> Any:
+            nonlocal count
+            line = n.start_mark.line + 1
+            count += 1
+            if count > MAX_VALUES:
+                raise ConfigError(
+                    f"more than {MAX_VALUES} values (YAML aliases count as the copies they "
+                    "expand to)",
+                    path=file,
+                    line=line,
+                    key=path or None,
+                )
+            if depth > MAX_DEPTH:
+                raise ConfigError(
+                    f"nested deeper than {MAX_DEPTH} levels", path=file, line=line, key=path
+                )
+            marks.value_line[path] = line
             if isinstance(n, yaml.MappingNode):
                 out: dict[str, Any] = {}
                 for k, v in n.value:
-                    key = loader.construct_object(k)
+                    key = scalar(k, path) if isinstance(k, yaml.ScalarNode) else None
                     if not isinstance(key, str):
                         raise ConfigError(
-                            f"keys must be strings, got {key!r}",
+                            f"keys must be strings, got {k.value!r}"[:200]
+                            if isinstance(k, yaml.ScalarNode)
+                            else "keys must be strings, got a collection",
                             path=file,
                             line=k.start_mark.line + 1,
                             key=path or None,
@@ -241,16 +281,39 @@ def _compose(text: str, file: str) -> tuple[Any, _Marks]:
                             "duplicate key", path=file, line=k.start_mark.line + 1, key=sub
                         )
                     marks.key_line[sub] = k.start_mark.line + 1
-                    out[key] = build(v, sub)
+                    out[key] = build(v, sub, depth + 1)
                 return out
             if isinstance(n, yaml.SequenceNode):
                 items = []
                 for i, v in enumerate(n.value):
                     sub = f"{path}[{i}]"
                     marks.key_line[sub] = v.start_mark.line + 1
-                    items.append(build(v, sub))
+                    items.append(build(v, sub, depth + 1))
                 return items
-            return loader.construct_object(n)
+            return scalar(n, path)
+
+        def scalar(n: yaml.Node, path: str) -> Any:
+            line = n.start_mark.line + 1
+            try:
+                value = loader.construct_object(n)
+            # PyYAML's scalar constructors fail with these on values such as an integer of
+            # more than 4300 digits, `!!bool foo`, `!!int ""` or `!!timestamp x`
+            except (ValueError, KeyError, IndexError, AttributeError, TypeError) as exc:
+                why = str(exc).split(";")[0] or type(exc).__name__  # not Python's advice
+                raise ConfigError(
+                    f"not a usable value: {why}"[:200],
+                    path=file,
+                    line=line,
+                    key=path or None,
+                ) from None
+            if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= MAX_INTEGER:
+                raise ConfigError(
+                    f"expected an integer below 2**63, got one of {value.bit_length()} bits",
+                    path=file,
+                    line=line,
+                    key=path or None,
+                )
+            return value
 
         return build(node, ""), marks
     except yaml.MarkedYAMLError as exc:
@@ -441,7 +504,13 @@ def load_config(path: str | Path) -> RobotConfig:
     path = Path(path)
     file = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)
+        if len(raw) > MAX_CONFIG_BYTES:
+            raise ConfigError(
+                f"larger than {MAX_CONFIG_BYTES // 1024} KiB: not a robot config", path=file
+            )
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise ConfigError("config file not found", path=file) from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -468,13 +537,21 @@ def load_config(path: str | Path) -> RobotConfig:
     spec = _signals(signals, robot.n_joints)
     pairing = _pairing(top.section("pairing"))
     protocol = _protocol(top.section("protocol"))
-    detector = _detector(top.section("detector"))
+    detector = _detector(top.section("detector"), robot.n_joints)
     supervision = _supervision(top.section("supervision"))
     state = _state(top.section("state"), base, robot.name)
     events = _events(top.section("events"), base, state.dir)
     top.done()
 
     _check_against_dbc(db, spec, signals, pairing, protocol, top)
+    bias0, floor = detector.per_joint(robot.n_joints)
+    if max(bias0 + floor) > state.coll_bias_max_a:
+        # the daemon would reject its own fresh state file at the next start
+        raise top.error(
+            f"expected at least detector.coll_bias0_a and coll_bias_floor_a (largest "
+            f"{max(bias0 + floor):g} A), got {state.coll_bias_max_a:g}",
+            "state.coll_bias_max_a",
+        )
     return RobotConfig(
         path=path,
         robot=robot,
@@ -509,6 +586,10 @@ def _robot(s: _Section) -> RobotSection:
 def _bus(s: _Section) -> BusConfig:
     s.expect("interface", "channel", "bitrate", "fd", "data_bitrate", "options")
     interface = s.string("interface")
+    known = _can_interfaces()
+    if known and interface not in known:
+        hint = _near(interface, sorted(known))
+        raise s.error(f"not a python-can interface{hint}", "interface")
     channel = s.raw("channel")
     if isinstance(channel, int) and not isinstance(channel, bool):
         channel = str(channel)
@@ -527,6 +608,15 @@ def _bus(s: _Section) -> BusConfig:
             raise s.error(f"set {k!r} as a bus key, not in options", f"options.{k}", at_key=True)
     s.done()
     return BusConfig(interface, channel, bitrate, fd, data_bitrate, tuple(sorted(options.items())))
+
+
+def _can_interfaces() -> frozenset[str]:
+    """python-can's interface names (its own and those of installed plugins)."""
+    try:
+        from can.interfaces import VALID_INTERFACES
+    except ImportError:  # pragma: no cover - a python-can without the table: no check
+        return frozenset()
+    return frozenset(VALID_INTERFACES)
 
 
 def _ref(s: _Section, *, scale: bool) -> SignalRef:
@@ -640,12 +730,21 @@ def _protocol(s: _Section) -> ProtocolConfig:
     return cfg
 
 
-def _detector(s: _Section) -> DetectorParams:
+def _detector(s: _Section, n_joints: int) -> DetectorParams:
+    params = _detector_params(s)
+    try:
+        params.per_joint(n_joints)  # what Detector(n_joints, params) checks (one value per joint)
+    except ConfigError as exc:
+        raise s.error(exc.message, exc.key) from None
+    return params
+
+
+def _detector_params(s: _Section) -> DetectorParams:
     data = dict(s.data)
     base = DEFAULT
     if "preset" in data:
         name = data.pop("preset")
-        if name not in PRESETS:
+        if not isinstance(name, str) or name not in PRESETS:
             raise s.error(f"expected one of {', '.join(sorted(PRESETS))}, got {name!r}", "preset")
         base = PRESETS[name]
     try:
@@ -670,6 +769,8 @@ def _supervision(s: _Section) -> SupervisionConfig:
         "bus_fault_reaction",
         "internal_fault_reaction",
         "mute_max_s",
+        "mute_budget_s",
+        "mute_window_s",
         "reconnect_min_s",
         "reconnect_max_s",
         "error_frames_fault",
@@ -684,6 +785,8 @@ def _supervision(s: _Section) -> SupervisionConfig:
             "internal_fault_reaction", Reaction, d.internal_fault_reaction
         ),
         mute_max_s=s.number("mute_max_s", d.mute_max_s),
+        mute_budget_s=s.number("mute_budget_s", d.mute_budget_s),
+        mute_window_s=s.number("mute_window_s", d.mute_window_s),
         reconnect_min_s=s.number("reconnect_min_s", d.reconnect_min_s),
         reconnect_max_s=s.number("reconnect_max_s", d.reconnect_max_s),
         error_frames_fault=s.integer("error_frames_fault", d.error_frames_fault, lo=0),
@@ -692,6 +795,12 @@ def _supervision(s: _Section) -> SupervisionConfig:
     )
     if cfg.reconnect_max_s < cfg.reconnect_min_s:
         raise s.error("expected reconnect_max_s ≥ reconnect_min_s", "reconnect_max_s")
+    if cfg.mute_budget_s > cfg.mute_window_s:
+        raise s.error(
+            f"expected at most mute_window_s ({cfg.mute_window_s:g} s), got "
+            f"{cfg.mute_budget_s:g}: a budget larger than its window bounds nothing",
+            "mute_budget_s",
+        )
     s.done()
     return cfg
 
@@ -722,10 +831,12 @@ def _default_state_dir(name: str) -> Path:
 
 
 def _state(s: _Section, base: Path, name: str) -> StateConfig:
-    s.expect("dir", "save_interval_s")
+    s.expect("dir", "save_interval_s", "coll_bias_max_a")
+    d = StateConfig(dir=Path())
     cfg = StateConfig(
         dir=_directory(s, "dir", base, lambda: _default_state_dir(name)),
-        save_interval_s=s.number("save_interval_s", 60.0),
+        save_interval_s=s.number("save_interval_s", d.save_interval_s),
+        coll_bias_max_a=s.number("coll_bias_max_a", d.coll_bias_max_a),
     )
     s.done()
     return cfg
@@ -832,3 +943,27 @@ def iter_keys(config: RobotConfig) -> Iterator[tuple[str, Any]]:
             yield prefix, str(value) if isinstance(value, Path) else value
 
     yield from walk("", config)
+
+
+def override_bus(
+    config: RobotConfig, *, interface: str | None = None, channel: str | None = None
+) -> RobotConfig:
+    """The config with ``--interface``/``--channel`` of a command line applied (checked as the
+    YAML keys are)."""
+    if interface is None and channel is None:
+        return config
+    if interface is not None:
+        known = _can_interfaces()
+        if known and interface not in known:
+            raise ConfigError(
+                f"not a python-can interface{_near(interface, sorted(known))}", key="--interface"
+            )
+    bus = BusConfig(
+        interface or config.bus.interface,
+        channel or config.bus.channel,
+        config.bus.bitrate,
+        config.bus.fd,
+        config.bus.data_bitrate,
+        config.bus.options,
+    )
+    return dataclasses.replace(config, bus=bus)

@@ -1,8 +1,9 @@
 """The one exception root of vcs-edge and its families.
 
 Every error the package raises on purpose derives from :class:`VcsEdgeError`, so a caller can
-tell "vcs-edge refused this input" from a bug. The CLI maps these to exit code 2 (bad input) and
-everything else to 1 (internal error).
+tell "vcs-edge refused this input" from a bug. The CLI maps :class:`BusFault` and
+:class:`EnvironmentProblem` to exit code 3 (the environment), the others to 2 (bad usage or
+input), and everything else to 1 (internal error); see :mod:`vcs_edge.cli.exits`.
 """
 
 from __future__ import annotations
@@ -80,3 +81,8 @@ class FrameError(VcsEdgeError):
 
 class BusFault(VcsEdgeError):
     """The CAN bus cannot be opened, went down, or reported bus-off/error frames."""
+
+
+class EnvironmentProblem(VcsEdgeError):
+    """The machine lacks what a command needs, not the input: an extra that is not installed
+    (MuJoCo, matplotlib), or no daemon answering on the bus."""

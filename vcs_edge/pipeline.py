@@ -63,6 +63,7 @@ class Pipeline:
         self._jumps_counted = 0
         self.armed = False
         self._adapt_pending = False
+        self._adapt_at: float | None = None
 
     @classmethod
     def from_config(cls, config: object) -> Pipeline:
@@ -75,6 +76,12 @@ class Pipeline:
     def request_adapt(self) -> None:
         """The paper's AdaptReq: passed to the detector with the next armed sample."""
         self._adapt_pending = True
+
+    def request_adapt_at(self, t: float) -> None:
+        """AdaptReq with the first armed sample at or after time ``t`` (a replay's
+        ``--adapt-at``: the same sample a CSV replay gives it to, so that a cycle-start marker
+        on that sample begins the learning's first cycle in both)."""
+        self._adapt_at = t
 
     def restart(self) -> None:
         """Treat the next armed sample as an arming (restart the chain, warm up again)."""
@@ -126,6 +133,9 @@ class Pipeline:
             self.armed = True
         adapt = self._adapt_pending
         self._adapt_pending = False
+        if self._adapt_at is not None and sample.t >= self._adapt_at:
+            adapt = True
+            self._adapt_at = None
         decision = self.detector.step_values(
             sample.t, sample.measured, sample.feedforward, adapt, sample.cycle_start
         )

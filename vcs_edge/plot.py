@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vcs_edge.errors import InputError, VcsEdgeError
+from vcs_edge.errors import EnvironmentProblem, InputError
 
 ZOOM_BEFORE_S = 0.12
 ZOOM_AFTER_S = 0.06
@@ -40,7 +40,7 @@ _IDENT_COLOR = "#2ca02c"
 _COLL_COLOR = "#d62728"
 
 
-class PlotDependencyError(VcsEdgeError):
+class PlotDependencyError(EnvironmentProblem):
     """matplotlib (the 'plot' extra) is not installed."""
 
 
@@ -64,9 +64,11 @@ def load_event(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     try:
         meta, arrays = read_event(path)
     except Exception as exc:  # a damaged or foreign file: zip, npz, JSON or pickle errors
-        raise InputError(
-            f"not a vcs-edge event file ({type(exc).__name__}: {exc})", path=str(path)
-        ) from None
+        # numpy's own text for an .npz of Python objects advises allow_pickle: not ours to give
+        detail = f"{type(exc).__name__}: {exc}"
+        if "pickle" in detail:
+            detail = "it holds Python objects"
+        raise InputError(f"not a vcs-edge event file ({detail})", path=str(path)) from None
     required = ("t", "residue", "s_coll", "s_ident", "motion", "sensitivity")
     missing = [k for k in required if k not in arrays]
     if missing:
@@ -74,6 +76,23 @@ def load_event(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     if len(arrays["t"]) < 2:
         raise InputError("event file holds fewer than two samples", path=str(path))
     return meta, arrays
+
+
+def image_formats() -> tuple[str, ...]:
+    """The image suffixes matplotlib can write (without the dot)."""
+    figure_cls, canvas = _matplotlib()
+    return tuple(sorted(canvas(figure_cls()).get_supported_filetypes()))
+
+
+def _check_format(out: Path) -> None:
+    suffix = out.suffix.lower().lstrip(".")
+    known = image_formats()
+    if suffix not in known:
+        raise InputError(
+            f"cannot draw {f'a .{suffix}' if suffix else 'an image without a suffix'}; use one of "
+            + ", ".join(f".{k}" for k in known),
+            path=str(out),
+        )
 
 
 def plot_event(
@@ -89,6 +108,7 @@ def plot_event(
     suffix). ``joints``: 1-based joints to show (default all); ``marks``: extra labelled
     instants (e.g. the simulator's first contact). Returns ``out``."""
     event, out = Path(event), Path(out)
+    _check_format(out)
     meta, arrays = load_event(event)
     fig = figure(meta, arrays, joints=joints, marks=marks, title=title or event.name)
     out.parent.mkdir(parents=True, exist_ok=True)

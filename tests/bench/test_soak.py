@@ -164,8 +164,8 @@ def test_a_tiny_real_run_streams_both_modes() -> None:
 
 def test_a_stop_keeps_the_signals_around_it() -> None:
     from bench.soak import CONTEXT_S, _ContextRecorder
-    from vcs_edge.detector.detector import Decision
     from vcs_edge.detector.sensitivity import SensitivityState
+    from vcs_edge.detector.values import Decision
 
     def decision(t: float, trip: bool) -> Decision:
         return Decision(
@@ -260,7 +260,7 @@ def test_constant_monitor_counts_a_persistent_trip_once_and_waits_for_its_thresh
 
 def test_the_store_round_trip_keeps_the_state_exactly() -> None:
     from bench.soak import store_round_trip
-    from vcs_edge.detector.detector import DetectorState
+    from vcs_edge.detector.values import DetectorState
 
     state = DetectorState.from_dict(
         {

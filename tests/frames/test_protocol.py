@@ -292,8 +292,13 @@ def test_any_garbled_command_is_rejected(protocol: Protocol, data: st.DataObject
     assert v.validate(msg(0x0A0, good)).argument == 3
 
 
-def test_unknown_command_code_advances_the_counter(protocol: Protocol) -> None:
+def test_a_stray_unknown_command_does_not_use_up_the_plc_s_next_counter(
+    protocol: Protocol,
+) -> None:
+    """Issue 15: a valid-CRC frame with an unknown code (a faulty node, fuzz) at the PLC's next
+    counter; the PLC's own command with that counter is still accepted."""
     v = CommandValidator(protocol)
+    assert v.validate(command(protocol, CommandCode.RESET, 4)).counter == 4
     frame = protocol.command
     raw = {"AliveCounter": 5, "Command": 9, "Argument": 0, "CRC": 0}
     payload = frame.message.encode(raw, scaling=False, strict=False)
@@ -301,8 +306,21 @@ def test_unknown_command_code_advances_the_counter(protocol: Protocol) -> None:
     unknown = msg(0x0A0, frame.message.encode(raw, scaling=False, strict=False))
     assert rejected(v, unknown) is RejectReason.UNKNOWN_COMMAND
     assert result(v) is CommandResult.UNKNOWN_COMMAND
-    assert v.last_seen_counter == 5
-    assert rejected(v, command(protocol, CommandCode.RESET, 5)) is RejectReason.REPLAYED
+    assert v.last_seen_counter == 5 and v.last_counter == 4
+    assert v.validate(command(protocol, CommandCode.RESET, 5)).counter == 5
+
+
+@pytest.mark.parametrize("max_delta", [1, 3])
+def test_the_plc_s_refused_arguments_do_not_lock_it_out(protocol: Protocol, max_delta: int) -> None:
+    """A known code with a bad argument is the PLC's own frame: it uses up its counter, so any
+    number of such refusals in a row leaves the PLC's next command acceptable."""
+    v = CommandValidator(protocol, max_delta=max_delta, n_profiles=4)
+    assert v.validate(command(protocol, CommandCode.RESET, 1)).counter == 1
+    for counter in range(2, 2 + 2 * max_delta + 1):
+        bad = command(protocol, CommandCode.PROFILE, counter, argument=9)
+        assert rejected(v, bad) is RejectReason.BAD_ARGUMENT
+    nxt = 2 + 2 * max_delta + 1
+    assert v.validate(command(protocol, CommandCode.RESET, nxt)).counter == nxt % 16
 
 
 def test_command_arguments(protocol: Protocol) -> None:

@@ -18,9 +18,13 @@ measured in the same guest. Waits poll a condition with generous limits, and eac
 host-side limit (``@pytest.mark.timeout_s(N)``, default 180 s) after which it fails instead of
 hanging.
 
-**Receive buffers.** At 250 Hz the robot sends 1,000 frames/s. An emulated daemon needs most
-of a vCPU for that, and when the host is busy it falls behind for seconds; with the kernel's
-default receive buffer (278 frames) it would then lose frames, which is the emulator's limit, not
+**Rate.** The robot runs at 100 Hz, the real cobot's rate (docs/detector.md): the emulated
+daemon used 3.4–10.5 ms of guest CPU per cycle on the hosts measured (docs/testing.md), which a
+250 Hz robot (4 ms) outran on a slow host, so that the daemon fell seconds behind the robot.
+
+**Receive buffers.** At 100 Hz the robot sends 400 frames/s. When the host is busy an emulated
+daemon can still fall behind for seconds; with the kernel's default receive buffer (278 frames)
+it would then lose frames, which is the emulator's limit, not
 the daemon's. The rig raises ``net.core.rmem_default`` for the sockets opened during a daemon
 test (the daemon's, and the observers'), and restores it after. A backlog delays the stop frame
 on the wall clock; it does not change what the daemon detects, nor when in robot time, because
@@ -57,9 +61,9 @@ DBC = REPO / "configs" / "vcs_edge.dbc"
 #: the venv that runs pytest has the ``vcs-edge`` entry point next to its python
 VCS_EDGE = str(Path(sys.executable).with_name("vcs-edge"))
 
-#: robot control rate of the HIL runs: 250 Hz in CI (guest time; the committed robot runs are
-#: 250 Hz); the long variants use 1 kHz
-ROBOT_HZ = 250
+#: robot control rate of the HIL runs: 100 Hz in CI (guest time; the committed robot runs are
+#: simulated at 100 Hz); the long variants use 1 kHz
+ROBOT_HZ = 100
 LONG_ROBOT_HZ = 1000
 
 # frame IDs of the default protocol (configs/vcs_edge.dbc; docs/protocol.md)
@@ -273,18 +277,21 @@ def read_run(path: Path) -> RobotRun:
 
 #: The robot runs of the suite, simulated once (``python -m tests.hil.daemon_rig`` regenerates
 #: them): simulating in the guest would cost ~7 s of emulated CPU per second of robot time.
-#: ``example``: configs/example-left-right-eos.csv, the README's run: paper-left-right-eos at
-#: 250 Hz (three collision-free 3 s work cycles, then a 15 kg cardboard box at 9.9 s).
-#: ``ramp``: force-ramp (200 N/s on the TCP) from cycle 1 (contact at 3.9 s), 250 Hz, 6 s.
+#: ``left-right``: the README's run (paper-left-right-eos) at 100 Hz: three collision-free 3 s
+#: work cycles, then a 15 kg cardboard box at 9.9 s.
+#: ``ramp``: force-ramp (200 N/s on the TCP) from cycle 1 (contact at 3.9 s), 100 Hz, 6 s.
 RUNS: dict[str, tuple[Path, list[str]]] = {
-    "example": (REPO / "configs" / "example-left-right-eos.csv", []),
+    "left-right": (
+        CONFIGS / "left-right-eos-100hz.csv.gz",
+        ["--scenario", "paper-left-right-eos", "--rate", str(ROBOT_HZ), "--duration", "15"],
+    ),
     "ramp": (
-        CONFIGS / "force-ramp-c1-250hz.csv.gz",
+        CONFIGS / "force-ramp-c1-100hz.csv.gz",
         [
             "--scenario",
             "force-ramp",
             "--rate",
-            "250",
+            str(ROBOT_HZ),
             "--set",
             "collision_cycle=1",
             "--duration",
@@ -302,7 +309,10 @@ def box_run() -> RobotRun:
     """The box collision, from the start of work cycle 2 (6 s) to 1 s after the contact:
     contact 3.9 s after arming, detected in the same cycle as from a cold start of the full
     run (checked offline)."""
-    return robot_run("example").rows(2 * 750, 2 * 750 + 975 + 250)
+    run = robot_run("left-right")
+    rate = round(run.rate_hz)
+    cycle, contact = 3 * rate, round(3.9 * rate)
+    return run.rows(2 * cycle, 2 * cycle + contact + rate)
 
 
 #: A loop of the robot's frames must be a multiple of the cycle counter's modulus (64) so that
@@ -315,11 +325,12 @@ def _loopable(run: RobotRun) -> RobotRun:
 
 
 def cyclic_run() -> RobotRun:
-    """Three collision-free work cycles of the example run, cut to 2,240 cycles (8.96 s, the
+    """Three collision-free work cycles of the left-right run, cut to 896 cycles (8.96 s, the
     last 40 ms of the final dwell dropped): ``canplayer -l N`` loops it with a continuous
     cycle counter, the arm at rest at its start pose at each loop (no trip at the seam, with
     or without learned sensitivity: checked offline)."""
-    return _loopable(robot_run("example").rows(0, 3 * 750))
+    run = robot_run("left-right")
+    return _loopable(run.rows(0, 3 * 3 * round(run.rate_hz)))
 
 
 def simulated_run(name: str, args: Sequence[str]) -> RobotRun:
@@ -751,8 +762,20 @@ class Observer:
         assert frame is not None
         return frame.ts, decode(frame.message())
 
-    def wait_stop(self, timeout: float, *, since: float = 0.0) -> tuple[Frame, Any]:
-        frame = self.wait(lambda f: f.ident == STOP_ID, timeout, since=since, what="a stop frame")
+    def wait_stop(
+        self, timeout: float, *, since: float = 0.0, after: Any = None
+    ) -> tuple[Frame, Any]:
+        """The first copy (``repeat`` 0) of a stop event seen since ``since``, other than the
+        event of the stop frame ``after``: the daemon repeats each stop (``stop.repeats``)
+        after the first copy, and a repeat of an earlier stop is no new stop."""
+
+        def first_copy(f: Frame) -> bool:
+            if f.ident != STOP_ID:
+                return False
+            stop = self.protocol.decode_stop(f.message())
+            return bool(stop.repeat == 0 and (after is None or stop.counter != after.counter))
+
+        frame = self.wait(first_copy, timeout, since=since, what="a stop frame")
         assert frame is not None
         return frame, self.protocol.decode_stop(frame.message())
 

@@ -1,7 +1,7 @@
 """HIL: a long collision-free cyclic run, then the robot falls silent (issue 5, tests 2 and 6).
 
 One daemon, one robot run: at least a minute of robot time of collision-free work cycles
-(the frame player, 250 Hz in CI; the long variant 1 kHz for ten minutes), during which no stop
+(the frame player, 100 Hz in CI; the long variant 1 kHz for ten minutes), during which no stop
 frame may appear and the status frames must come at the configured rate; then the robot stops
 sending while armed, and the daemon must enter FAULT and send the configured stop
 (FAULT_INPUT_LOSS) within ``supervision.input_timeout_s``.
@@ -23,7 +23,7 @@ from . import daemon_rig as r
 pytestmark = pytest.mark.hil
 
 STATUS_HZ = 20.0  # protocol.status.rate_hz of hil-ns12.yaml
-TIMEOUT_S = 0.5  # supervision.input_timeout_s of hil-ns12.yaml
+TIMEOUT_S = 2.0  # supervision.input_timeout_s of hil-ns12.yaml
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """HIL: a loaded bus (issue 5, test 9).
 
-The robot (the frame player, 250 Hz: 1,000 frames/s) collides with the box twice, with a RESET
+The robot (the frame player, 100 Hz: 400 frames/s) collides with the box twice, with a RESET
 in between: first on a quiet bus, then while ``cangen`` adds other nodes' traffic at a set
 fraction of the can-utils echo rate measured in the same guest (conftest's ``can_echo_rate``).
 No detection may be missed. The stop-frame latency (kernel time from the frame that completed
@@ -46,15 +46,18 @@ def test_loaded_bus_misses_no_detection(
     events_dir = cfg.parent / "events"
     obs = rig.observer()
     daemon, _ = rig.start_daemon(cfg, obs)
-    gap = 2 * r.ROBOT_HZ  # 2 s unarmed between the collisions (RESET)
+    # 15 s unarmed between the collisions (RESET): an emulated daemon on a busy host runs at a
+    # third of real time, and its first stop frame (after which the RESET goes) comes late
+    gap = 15 * r.ROBOT_HZ
     load_rec = rig.recorder("load", [int(LOAD_ID, 16)])  # what the load really was
     log = rig.player_log(r.box_run(), unarmed_before=25, loops=collisions, unarmed_between=gap)
     since = time.time()
     rig.play(log)
     stops: list[tuple[r.Frame, bool]] = []  # the first stop frame of each collision, loaded?
     load = None
+    frame = None
     for i in range(collisions):
-        stop, frame = obs.wait_stop(180, since=since)
+        stop, frame = obs.wait_stop(180, since=since, after=frame)
         assert frame.reason is StopReason.COLLISION, frame
         stops.append((stop, load is not None))
         if i == collisions - 1:
@@ -108,7 +111,8 @@ def test_loaded_bus_misses_no_detection(
     per_frame = 1.0 / echo.echo_rate
     busy_med = sorted(busy)[len(busy) // 2]
     line = (
-        f"loaded bus: robot 1000 frames/s + cangen at {LOAD_FRACTION:.0%} of the echo rate "
+        f"loaded bus: robot {4 * r.ROBOT_HZ} frames/s + cangen at {LOAD_FRACTION:.0%} of the "
+        "echo rate "
         f"({echo.echo_rate:.0f} frames/s: target {load_hz:.0f}/s, achieved ~{achieved:.0f}/s); "
         f"{collisions} of {collisions} collisions detected "
         f"({', '.join(f'+{d} cycles' for _, d, _, _ in results)}); stop latency quiet "

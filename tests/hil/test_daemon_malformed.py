@@ -146,7 +146,8 @@ def test_malformed_traffic_and_floods(rig: r.Rig) -> None:
 
     # -- 3. the robot works through floods and strays; the collision is still detected
     strays: dict[int, str] = {}  # log cycle -> a stray frame after that cycle's frames
-    for i, k in enumerate(range(150, 900, 25)):
+    hz = r.ROBOT_HZ  # 30 strays from 0.6 s to 3.6 s of the log, before the contact (4.15 s)
+    for i, k in enumerate(range(hz * 3 // 5, hz * 18 // 5, hz // 10)):
         kind = i % 4
         if kind == 0:  # a far-off cycle counter (20 ahead), plausible currents
             strays[k] = f"110#00000000000000{(k + 20) % 64 | 0x40:02X}"  # Armed set
@@ -180,11 +181,13 @@ def test_malformed_traffic_and_floods(rig: r.Rig) -> None:
     assert first.reason is StopReason.COLLISION, f"stopped for {first.reason.name}, not a collision"
     assert obs.robot_cycle(first_stop.ts) >= contact
     assert contact <= det.cycle <= contact + r.ROBOT_HZ // 10, (det.cycle, contact)
-    during = [
-        s
-        for t, s in obs.statuses(since=obs.cycle_time(log.armed_from + r.ROBOT_HZ))
-        if t < first_stop.ts
-    ]
+    armed = [s for t, s in obs.statuses(since=obs.cycle_time(log.armed_from)) if t < first_stop.ts]
+    # An emulated daemon lags the robot (more so under the floods): judge its states from its
+    # first MONITORING status on, which it sends once it has worked through to the arming.
+    first_monitoring = next(
+        (k for k, s in enumerate(armed) if s.state is DaemonState.MONITORING), len(armed)
+    )
+    during = armed[first_monitoring:]
     assert during and {s.state for s in during} == {DaemonState.MONITORING}, {
         s.state for s in during
     }

@@ -244,6 +244,7 @@ def test_sim_bridge_cli_fast_sends_armed_frames_and_prints_one_json_line() -> No
             "cycles": 125,
             "frames_sent": 500,
             "armed": True,
+            "interrupted": False,
         }
     ]
     assert len(frames) == 500

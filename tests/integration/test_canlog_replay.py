@@ -48,10 +48,10 @@ def test_replay_finds_the_collision(tmp_path, suffix, writer, fmt):
     log = tmp_path / f"run{suffix}"
     _record(log, config, writer=writer)
     out: list[dict] = []
-    assert replay_can_log(log, config, fmt=fmt, emit=out.append) == 0
+    summary_obj = replay_can_log(log, config, fmt=fmt, on_event=lambda e: out.append(e.as_json()))
     collisions = [e for e in out if e["event"] == "collision"]
     assert len(collisions) == 1 and collisions[0]["joints"] == [4]
-    summary = out[-1]
+    summary = summary_obj.as_json()
     assert summary["event"] == "summary"
     assert summary["samples"] == 2400 and summary["unarmed_samples"] == 100
     assert summary["collisions"] == 1 and summary["rejected_samples"] == 0

@@ -118,6 +118,37 @@ def test_mute_cannot_be_extended_and_unmute_resumes(rig):
     assert rig.daemon.state is DaemonState.MONITORING
 
 
+def test_mute_budget_bounds_unmute_mute_renewals(make_rig):
+    """Issue 15: UNMUTE + MUTE back to back cannot renew a mute for ever. With a budget of
+    3 s in any 10 s window and mute_max_s 2 s, the second mute gets the 1 s left, the third
+    MUTE is refused (REFUSED in the status, the daemon stays MONITORING and stops on a
+    collision), and the budget is back once the window has slid past the first mutes."""
+    rig = make_rig(extra="  mute_budget_s: 3.0\n  mute_window_s: 10.0\n")
+    warm(rig)
+    rig.send_command(CommandCode.MUTE)
+    rig.run(2.05)  # the first mute runs out (mute_max_s)
+    assert rig.daemon.state is DaemonState.MONITORING
+    rig.send_command(CommandCode.MUTE)
+    assert rig.daemon.state is DaemonState.MUTED
+    rig.run(0.9)
+    assert rig.daemon.state is DaemonState.MUTED
+    rig.run(0.2)  # 1 s was left of the budget
+    assert rig.daemon.state is DaemonState.MONITORING
+    rig.send_command(CommandCode.UNMUTE)  # a no-op here; then MUTE again: refused
+    rig.send_command(CommandCode.MUTE)
+    assert rig.daemon.validator.last_result is CommandResult.REFUSED
+    assert rig.daemon.state is DaemonState.MONITORING
+    assert rig.daemon.counts["mutes_over_budget"] == 1
+    statuses = rig.statuses(rig.received())
+    assert statuses[-1].last_command_result is CommandResult.REFUSED
+    rig.collide()
+    assert rig.daemon.state is DaemonState.COLLISION and rig.stops()
+    rig.send_command(CommandCode.RESET)
+    rig.run(8.0)  # t ≈ 12 s: most of the first mute has left the 10 s window
+    rig.send_command(CommandCode.MUTE)
+    assert rig.daemon.state is DaemonState.MUTED
+
+
 def test_input_loss_while_armed_is_a_fault_with_stop(rig):
     warm(rig)
     rig.idle(0.04)
@@ -336,6 +367,31 @@ def test_corrupt_state_file_is_moved_aside(make_rig, tmp_path):
     assert rig.daemon.counts["state_corrupt"] == 1
     assert rig.daemon.detector.export_state() == rig.daemon._fresh
     warm(rig)  # and it runs
+
+
+def test_a_state_file_with_a_blinding_bias_is_not_loaded(make_rig, tmp_path):
+    """Issue 15: a profile file whose Coll_bias is 1000 A (as saved by this config, hash and
+    all) would hide a 30 A collision; the daemon moves it aside and stops on the collision."""
+    rig = make_rig()
+    path = tmp_path / "state" / "profile-0.json"
+    real_shutdown = rig.daemon.shutdown
+
+    def shutdown_then_tamper(now: float) -> None:
+        real_shutdown(now)  # writes profile-0.json for this config
+        doc = json.loads(path.read_text())
+        for joint in doc["state"]["joints"]:
+            joint["coll_bias"] = 1000.0
+        path.write_text(json.dumps(doc))
+
+    rig.daemon.shutdown = shutdown_then_tamper
+    daemon = rig.restart_daemon()
+    assert (tmp_path / "state" / "profile-0.json.corrupt").exists()
+    assert daemon.counts["state_corrupt"] == 1
+    assert daemon.detector.export_state() == daemon._fresh  # Coll_bias0
+    warm(rig)
+    rig.collide(amps=30.0)
+    assert rig.daemon.state is DaemonState.COLLISION
+    assert rig.stops()
 
 
 def test_state_of_another_config_is_not_loaded(make_rig, tmp_path):

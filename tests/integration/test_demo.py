@@ -58,6 +58,22 @@ def test_demo_learns_then_stops_the_arm_after_first_contact(demo_run) -> None:
     assert summary["detection_time_s"] == pytest.approx(t["stop"] - t["contact"], abs=1e-6)
     assert 0 < summary["detection_time_s"] < 0.1
     assert summary["joints"] and all(1 <= j <= 6 for j in summary["joints"])
+    assert summary["warnings"] == [] and summary["interrupted"] is False
+
+
+def test_demo_shows_what_learning_did_per_joint(demo_run) -> None:
+    """Not the floor passed off as learned: per joint the learned Coll_ident, the applied bias
+    and which of them (or the floor) decided."""
+    _, lines, _ = demo_run
+    joints = next(e for e in lines if e["event"] == "set")["joints"]
+    assert [j["joint"] for j in joints] == [1, 2, 3, 4, 5, 6]
+    for j in joints:
+        assert j["learned"] is True
+        assert j["applied"] == pytest.approx(max(j["coll_bias"], j["coll_ident"], j["floor"]))
+        expected = "floor" if j["applied"] == j["floor"] else j["decided_by"]
+        assert j["decided_by"] == expected
+    assert any(j["coll_ident"] != j["applied"] for j in joints)  # the floor is not "learned"
+    assert lines[-1]["learning"] and len(lines[-1]["learning"]) == 6
 
 
 def test_demo_stop_frame_bytes_are_valid(demo_run) -> None:
@@ -86,8 +102,18 @@ def test_demo_writes_the_event_file_and_its_plot_into_the_out_dir(demo_run) -> N
     assert sorted(p.name for p in out.iterdir()) == ["demo-event.png", "events"]  # no state
 
 
-def test_demo_without_a_stop_exits_1(tmp_path: Path) -> None:
-    """An observe-mode config sends no stop frame: the demo says so and exits 1."""
+def test_events_lists_the_demo_s_event_with_its_reason_and_learning(demo_run, capsys) -> None:
+    _, _, out = demo_run
+    capsys.readouterr()
+    assert main(["events", "--dir", str(out / "events"), "--learning"]) == 0
+    text = capsys.readouterr().out
+    assert "collision" in text and "COLLISION" in text  # the reason column
+    assert "decided by" in text and "floor coll_bias_floor_a" in text
+
+
+def test_demo_without_a_stop_warns_and_strict_exits_2(tmp_path: Path) -> None:
+    """An observe-mode config sends no stop frame: the demo completes (exit 0) with a warning in
+    its summary; --strict makes that exit 2 (the README's exit-code table)."""
     config = tmp_path / "observe.yaml"
     text = (ROOT / "vcs_edge" / "data" / "ns12.yaml").read_text()
     config.write_text(
@@ -96,9 +122,11 @@ def test_demo_without_a_stop_exits_1(tmp_path: Path) -> None:
         )
     )
     code, lines = _demo(
-        ["--config", str(config), "--rate", "250", "--no-plot", "--out-dir", str(tmp_path / "o")]
+        ["--config", str(config), "--rate", "250", "--no-plot", "--out-dir", str(tmp_path / "o"),
+         "--strict"]
     )
-    assert code == 1
+    assert code == 2
+    assert [w["kind"] for w in lines[-1]["warnings"]] == ["not_detected"]
     assert lines[-1]["event"] == "demo"
     assert lines[-1]["stop_frame_t"] is None and lines[-1]["detection_time_s"] is None
     assert lines[-1]["first_contact_t"] is not None

@@ -91,7 +91,17 @@ def test_run_exit_codes(tmp_path: Path):
         text=True,
         timeout=120,
     )
-    assert r.returncode == 3 and "cannot open bus" in r.stderr
+    # a misspelt interface is the user's mistake, named like a config key
+    assert r.returncode == 2 and "--interface: not a python-can interface" in r.stderr
+    r = subprocess.run(
+        [*CLI, "run", "--config", str(cfg), "--interface", "socketcan", "--channel", "nosuch0"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    # no such CAN device (or no CAN support in this kernel): the environment, one line
+    assert r.returncode == 3 and "cannot open bus socketcan:nosuch0" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 def test_notifier_without_socket_is_a_no_op(monkeypatch):

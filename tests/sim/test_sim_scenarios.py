@@ -10,8 +10,11 @@ from vcs_edge.errors import ConfigError
 from vcs_edge.sim import SCENARIOS, MotionState, Simulation, build_config
 from vcs_edge.sim.scenarios import Fixture, default_duration, planned_contact, scenario
 
+# random-ptp has no short repeating cycle: tests/sim/test_sim_cobot6.py covers it
+CYCLIC = sorted(name for name in SCENARIOS if name != "random-ptp")
 
-@pytest.mark.parametrize("name", sorted(SCENARIOS))
+
+@pytest.mark.parametrize("name", CYCLIC)
 def test_every_preset_runs_and_collision_presets_hit_after_three_free_cycles(name: str) -> None:
     sim = Simulation.from_scenario(name, rate_hz=100.0)
     sc = scenario(name)

@@ -9,7 +9,7 @@ import pytest
 from vcs_edge.errors import ConfigError
 from vcs_edge.sim.arms import arm_spec
 from vcs_edge.sim.cell import build_controller_model
-from vcs_edge.sim.params import ModelError, Profile
+from vcs_edge.sim.params import SMOOTH_RAMP, ModelError, Profile
 from vcs_edge.sim.trajectory import (
     TOOL_DOWN,
     Dwell,
@@ -41,6 +41,30 @@ def test_time_laws_go_rest_to_rest_from_0_to_1(kind: Profile) -> None:
         middle = (tau > 0.55) & (tau < 1.45)
         np.testing.assert_allclose(sd[middle], sd[1000])
         assert np.all(sdd[middle] == 0.0)
+
+
+def test_smooth_time_law_is_jerk_limited_with_a_cruise() -> None:
+    duration = 4.0
+    tau = np.linspace(-0.1, duration + 0.1, 42001)
+    _, sd, sdd = profile(Profile.SMOOTH, duration, tau)
+    dt = tau[1] - tau[0]
+    np.testing.assert_allclose(np.gradient(sd, dt)[2:-2], sdd[2:-2], atol=1e-4)
+    # acceleration continuous (starts and ends at zero), jerk bounded by its analytic peak
+    assert abs(sdd[0]) == 0.0 and abs(sdd[-1]) == 0.0
+    jerk = np.diff(sdd) / dt
+    v = 1.0 / (1.0 - SMOOTH_RAMP)
+    peak_jerk = 2.0 * np.pi * (2.0 * v / SMOOTH_RAMP) / SMOOTH_RAMP / duration**3
+    assert np.abs(jerk).max() <= 1.001 * peak_jerk
+    assert np.abs(np.diff(sdd)).max() < 1e-3 * np.abs(sdd).max()  # no acceleration step
+    # the acceleration phase lasts SMOOTH_RAMP of the move, then a constant-velocity cruise
+    cruise = (tau > SMOOTH_RAMP * duration + 1e-3) & (tau < (1.0 - SMOOTH_RAMP) * duration - 1e-3)
+    np.testing.assert_allclose(sd[cruise], v / duration)
+    assert np.all(sdd[cruise] == 0.0)
+    accel = (tau > 0.0) & (tau < SMOOTH_RAMP * duration)
+    assert np.all(sdd[accel] > 0.0)
+    # the trapezoid, by contrast, steps its acceleration
+    _, _, sdd_trap = profile(Profile.TRAPEZOID, duration, tau)
+    assert np.abs(np.diff(sdd_trap)).max() > 0.5 * np.abs(sdd_trap).max()
 
 
 def test_linear_move_keeps_the_tcp_on_the_line_and_derivatives_consistent(

@@ -60,6 +60,7 @@ def test_minimal_config_takes_defaults(tmp_path):
     assert config.protocol.stop_repeats == 3 and config.protocol.status_rate_hz == 20
     assert config.supervision.input_loss_reaction is Reaction.STOP
     assert config.events.pre_s == 2.0 and config.events.post_s == 0.5
+    assert config.state.coll_bias_max_a == 10.0
     assert config.detector == load_config(write(tmp_path, "detector: {}\n")).detector
 
 
@@ -134,6 +135,19 @@ def test_state_dir_from_environment(tmp_path, monkeypatch):
             "near matches: VCS_Command",
         ),
         ("state: [1]\n", 7, "state", "expected a mapping"),
+        ("state:\n  coll_bias_max_a: 0\n", 8, "state.coll_bias_max_a", "> 0"),
+        (
+            "supervision:\n  mute_budget_s: 700\n",
+            8,
+            "supervision.mute_budget_s",
+            "at most mute_window_s (600 s)",
+        ),
+        (
+            "detector:\n  coll_bias0_a: 12\nstate:\n  coll_bias_max_a: 10\n",
+            10,
+            "state.coll_bias_max_a",
+            "at least detector.coll_bias0_a",
+        ),
     ],
 )
 def test_errors_name_line_and_key(tmp_path, body, line, key, words):
@@ -213,3 +227,73 @@ def test_check_config_cli(tmp_path, capsys):
     assert f"{bad}:8: detector.alpha: expected a number ≥ 1, got 0.5" in err
     assert main(["check-config", "--show", str(CONFIGS / "cia402_example.yaml")]) == 0
     assert "detector.tau_a_s = 600.0" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ bounded loading (issue 15)
+
+
+def test_a_config_past_the_size_limit_is_not_read(tmp_path):
+    from vcs_edge.config import MAX_CONFIG_BYTES
+
+    err = error(tmp_path, "# padding\n" * (MAX_CONFIG_BYTES // 10 + 1))
+    assert "larger than 64 KiB" in err.message and err.path == str(tmp_path / "robot.yaml")
+
+
+def test_nesting_beyond_the_limit_names_the_line(tmp_path):
+    err = error(tmp_path, "colour: " + "[" * 40 + "]" * 40 + "\n")
+    assert err.line == 7 and "nested deeper than 32 levels" in err.message
+
+
+def test_nesting_too_deep_for_the_parser_is_a_config_error(tmp_path):
+    err = error(tmp_path, "colour: " + "[" * 20_000 + "]" * 20_000 + "\n")
+    assert "nested too deep" in err.message
+
+
+def test_alias_expansion_is_bounded(tmp_path):
+    """A "billion laughs" file: 9**8 copies of one list through nested aliases."""
+    body = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join([f'*{chr(97 + i)}'] * 9)}]\n" for i in range(7)
+    )
+    err = error(tmp_path, body)
+    assert "more than 100000 values" in err.message and err.line is not None
+
+
+def test_a_few_aliases_are_fine(tmp_path):
+    body = (
+        "detector:\n  coll_bias_floor_a: &floor 0.15\n  coll_bias0_a: [1, 1, 1, *floor, *floor]\n"
+    )
+    head = HEAD.replace("joints: 6", "joints: 5")
+    assert load_config(write(tmp_path, body, head)).detector.coll_bias0_a == (1, 1, 1, 0.15, 0.15)
+
+
+@pytest.mark.parametrize(
+    ("digits", "words"),
+    [(400, "integer below 2**63"), (5000, "not a usable value: Exceeds the limit")],
+)
+def test_huge_integers_name_the_line_and_key(tmp_path, digits, words):
+    err = error(tmp_path, "detector:\n  alpha: " + "9" * digits + "\n")
+    assert (err.line, err.key) == (8, "detector.alpha") and words in err.message
+    assert "set_int_max_str_digits" not in err.message
+
+
+@pytest.mark.parametrize(
+    "value",
+    ["!!bool foo", '!!int ""', '!!float ""', "!!timestamp foo", "0x" + "f" * 4000],
+)
+def test_values_pyyaml_cannot_construct_name_the_line_and_key(tmp_path, value):
+    err = error(tmp_path, f"detector:\n  alpha: {value}\n")
+    assert (err.line, err.key) == (8, "detector.alpha"), str(err)
+    assert "not a usable value" in err.message or "below 2**63" in err.message
+
+
+@pytest.mark.parametrize("key", ["0x" + "f" * 4000, "12", "[1, 2]"])
+def test_a_key_that_is_no_string_is_a_config_error(tmp_path, key):
+    err = error(tmp_path, f"? {key}\n: 1\n")
+    assert err.line == 7 and ("keys must be strings" in err.message or "2**63" in err.message)
+    assert len(err.message) < 250
+
+
+def test_check_config_exits_2_on_a_bounded_load_error(tmp_path, capsys):
+    path = write(tmp_path, "colour: " + "[" * 20_000 + "]" * 20_000 + "\n")
+    assert main(["check-config", str(path)]) == 2
+    assert "nested too deep" in capsys.readouterr().err

@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from bench.detector_quality import evaluate
-from vcs_edge.detector import DEFAULT, PAPER_LITERAL
+from vcs_edge.detector import DEFAULT, LEVEL_ONLY, PAPER_LITERAL
 
 
 def _count(summary: dict[str, Any]) -> int:
@@ -51,9 +51,13 @@ def test_every_phase_is_caught_by_the_adaptive_mode(report: dict[str, Any]) -> N
         assert sum(_count(row["adaptive"]) for row in rows) > 0, phase
 
 
-def test_the_literal_reading_misses_in_basic_mode(report: dict[str, Any]) -> None:
-    """Issue A: the literal reading loses to the constant threshold in basic mode."""
-    literal = evaluate(PAPER_LITERAL.updated({"coll_bias0_a": 0.5}), rates=(100.0,), seeds=3,
-                       peaks=(0.6, 1.2), workers=1)["100Hz"]
-    assert _count(literal["totals"]["basic"]) < _count(report["totals"]["basic"])
-    assert _count(literal["totals"]["basic"]) < _count(literal["totals"]["constant"])
+def test_the_literal_reading_misses_in_basic_mode() -> None:
+    """Issue A: the literal reading loses to the constant threshold in basic mode, and to the
+    same level test with D1–D15 (``level-only``; the default's basic mode is the change test
+    alone, D16, and is compared in docs/detector.md)."""
+    def basic(params: Any) -> dict[str, Any]:
+        return evaluate(params.updated({"coll_bias0_a": 0.5}), rates=(100.0,), seeds=3,
+                        peaks=(0.6, 1.2), workers=1)["100Hz"]["totals"]
+    literal, ours = basic(PAPER_LITERAL), basic(LEVEL_ONLY)
+    assert _count(literal["basic"]) < _count(ours["basic"])
+    assert _count(literal["basic"]) < _count(literal["constant"])

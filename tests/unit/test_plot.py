@@ -115,6 +115,6 @@ def test_plot_without_matplotlib_says_which_extra(
     err = io.StringIO()
     with redirect_stderr(err):
         code = main(["plot", str(event_file), "--out", str(tmp_path / "x.png")])
-    assert code == 2
+    assert code == 3  # a missing extra is the environment (the README's exit-code table)
     assert "install the 'plot' extra" in err.getvalue()
     assert not (tmp_path / "x.png").exists()

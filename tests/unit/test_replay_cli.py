@@ -23,7 +23,9 @@ def write_csv(path: Path, header: list[str], rows: list[list[str]]) -> Path:
 
 @pytest.fixture(scope="module")
 def collision_csv(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
-    """A 2-joint synthetic run at 250 Hz with one collision after the learning cycles."""
+    """A 2-joint synthetic run at 250 Hz with one collision after the learning cycles (replayed
+    with ``--adapt-at 0``: in basic mode only the change test runs, D16, and this contact at a
+    reversal of a fast move is not a change beyond Coll_bias0 plus the model's own change)."""
     run = make_run(rate_hz=250.0, duration_s=22.0, n_joints=2, seed=7,
                    collisions=(("reversing", 0, 3.0),))
     path = tmp_path_factory.mktemp("replay") / "run.csv"
@@ -44,7 +46,7 @@ def test_json_contract_reports_the_collision_after_its_onset(
     collision_csv: tuple[Path, float], capsys: pytest.CaptureFixture[str]
 ) -> None:
     path, t0 = collision_csv
-    assert main(["replay", str(path), "--json"]) == 0
+    assert main(["replay", str(path), "--json", "--adapt-at", "0"]) == 0
     out = json_lines(capsys)
     events = [o for o in out if o["event"] == "collision"]
     summary = out[-1]
@@ -78,7 +80,7 @@ def test_adaptation_request_detects_sooner_than_basic(
 def test_human_summary(collision_csv: tuple[Path, float],
                        capsys: pytest.CaptureFixture[str]) -> None:
     path, _ = collision_csv
-    assert main(["replay", str(path)]) == 0
+    assert main(["replay", str(path), "--adapt-at", "0"]) == 0
     out = capsys.readouterr().out
     assert "collision at t =" in out
     assert "1 collision event(s)" in out
@@ -94,7 +96,7 @@ def test_rearm_merges_trips_into_events(
     collision_csv: tuple[Path, float], capsys: pytest.CaptureFixture[str]
 ) -> None:
     path, _ = collision_csv
-    main(["replay", str(path), "--json", "--rearm", "0"])
+    main(["replay", str(path), "--json", "--rearm", "0", "--adapt-at", "0"])
     every_trip = json_lines(capsys)[-1]["collisions"]
     assert isinstance(every_trip, int) and every_trip > 1  # a collision trips many samples
 
@@ -109,8 +111,10 @@ def test_missing_cells_reject_the_sample_not_the_file(
     path = write_csv(tmp_path / "x.csv", ["t", "i_1", "idm_1"], rows)
     assert main(["replay", str(path), "--json"]) == 0
     summary = json_lines(capsys)[-1]
-    assert summary == {"event": "summary", "samples": 50, "duration_s": pytest.approx(0.49),
-                       "collisions": 0, "rejected_samples": 2}
+    counts = {k: summary[k] for k in ("event", "samples", "duration_s", "collisions",
+                                      "rejected_samples", "warnings")}
+    assert counts == {"event": "summary", "samples": 50, "duration_s": pytest.approx(0.49),
+                      "collisions": 0, "rejected_samples": 2, "warnings": []}
 
 
 def _error(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:

@@ -1,7 +1,10 @@
 """``vcs-edge check-config FILE``: validate a robot config, its DBC and every signal name.
 
 Prints ``FILE: OK`` (and, with ``--show``, every effective key) or the error as
-``FILE:LINE: KEY.PATH: message``; exit 0 when valid, 2 when not.
+``FILE:LINE: KEY.PATH: message``; exit 0 when valid, 2 when not. It loads the config and builds
+the daemon's objects as ``vcs-edge run`` does (:func:`vcs_edge.cli.run.build_loop`), short of
+opening the bus: whatever ``run`` would reject from the config, this rejects first (the unit's
+``ExecStartPre=``).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from vcs_edge.cli.run import build_loop
     from vcs_edge.config import iter_keys, load_config
     from vcs_edge.errors import ConfigError
 
@@ -31,6 +35,10 @@ def _check(args: argparse.Namespace) -> int:
     for file in args.files:
         try:
             config = load_config(file)
+            try:
+                build_loop(config, check_only=True)
+            except ValueError as exc:  # a rule of a daemon object the loader does not know
+                raise ConfigError(str(exc), path=file) from None
         except ConfigError as exc:
             print(f"{exc}", file=sys.stderr)
             status = 2

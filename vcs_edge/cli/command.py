@@ -2,8 +2,9 @@
 
 Sends the E2E-protected command frame on the robot's bus. The alive counter is the daemon's
 ``LastCmdCounter`` + 1, read from its status frame (``--counter`` overrides it); the result is
-read back from the next status frames. Exit codes: 0 accepted, 3 rejected or refused by the
-daemon, 4 no status frame heard (is the daemon running?), 2 bad config or arguments.
+read back from the next status frames. Exit codes (the README's table): 0 accepted, 2 bad
+config or arguments, or the daemon rejected or refused the command (the line says why), 3 the bus
+cannot be opened or no status frame was heard (is the daemon running?).
 """
 
 from __future__ import annotations
@@ -12,8 +13,7 @@ import argparse
 import sys
 from typing import Any
 
-EXIT_REJECTED = 3
-EXIT_NO_ANSWER = 4
+from vcs_edge.cli.exits import ExitCode
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -39,12 +39,11 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _command(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     import can
 
-    from vcs_edge.config import load_config
+    from vcs_edge.config import load_config, override_bus
     from vcs_edge.daemon.client import send_command
+    from vcs_edge.daemon.loop import bus_open_error
     from vcs_edge.errors import BusFault, ConfigError
     from vcs_edge.frames import CommandCode, CommandResult
     from vcs_edge.frames.codec import can_filters_for
@@ -56,14 +55,10 @@ def _command(args: argparse.Namespace) -> int:
         raise ConfigError("--profile N goes with the profile command (and only with it)")
     if args.counter is not None and not 0 <= args.counter <= 15:
         raise ConfigError(f"--counter must be 0..15, got {args.counter}")
-    config = load_config(args.config)
+    config = override_bus(load_config(args.config), interface=args.interface, channel=args.channel)
     if args.profile is not None and not 0 <= args.profile < config.protocol.n_profiles:
         raise ConfigError(f"--profile must be 0..{config.protocol.n_profiles - 1}")
-    bus_cfg = replace(
-        config.bus,
-        interface=args.interface or config.bus.interface,
-        channel=args.channel or config.bus.channel,
-    )
+    bus_cfg = config.bus
     protocol = config.protocol_frames()
     code = {
         "adapt": CommandCode.ADAPT_REQ,
@@ -76,7 +71,7 @@ def _command(args: argparse.Namespace) -> int:
     try:
         bus = can.Bus(ignore_config=True, can_filters=filters, **bus_cfg.bus_kwargs())
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
-        raise BusFault(f"cannot open bus {bus_cfg.interface}:{bus_cfg.channel}: {exc}") from exc
+        raise BusFault(bus_open_error(bus_cfg.interface, bus_cfg.channel, exc)) from exc
     try:
         outcome = send_command(
             bus,
@@ -93,10 +88,14 @@ def _command(args: argparse.Namespace) -> int:
         print(f"{code.name} sent with counter {outcome.counter}")
         return 0
     if outcome.result is None:
-        print(
-            f"{code.name}: no status frame from the daemon within {args.timeout} s", file=sys.stderr
+        raise BusFault(
+            f"{code.name}: no status frame from the daemon on {bus_cfg.interface}:"
+            f"{bus_cfg.channel} within {args.timeout} s (is vcs-edge run up?)"
         )
-        return EXIT_NO_ANSWER
     state = outcome.status.state.name if outcome.status else "?"
-    print(f"{code.name} (counter {outcome.counter}): {outcome.result.name}; daemon {state}")
-    return 0 if outcome.result is CommandResult.ACCEPTED else EXIT_REJECTED
+    line = f"{code.name} (counter {outcome.counter}): {outcome.result.name}; daemon {state}"
+    if outcome.result is CommandResult.ACCEPTED:
+        print(line)
+        return ExitCode.OK
+    print(f"vcs-edge command: error: {line}", file=sys.stderr)
+    return ExitCode.USAGE

@@ -30,12 +30,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from vcs_edge.cli.exits import ExitCode
 from vcs_edge.errors import ConfigError
 
 DEFAULT_SCENARIO = "paper-left-right-eos"
 DEFAULT_OUT_DIR = "vcs-edge-demo"
 PLOT_NAME = "demo-event.png"
-EXIT_NO_STOP = 1
 MAX_EVENT_WINDOW_S = 60.0  # the config's limit for events.pre_s
 
 _channels = itertools.count()
@@ -52,7 +52,9 @@ def add_subparser(subparsers: Any) -> None:
             "python-can's virtual bus, in lock-step: the daemon learns its sensitivity over three "
             "collision-free cycles (ADAPT_REQ sent as a command frame), then the arm hits a "
             "cardboard box and the daemon's stop frame brakes it. Prints the timeline and writes "
-            "the event file and its plot. Exit 0 when a stop frame came back, 1 when none did."
+            "the event file and its plot. Exit 0 when the run completed, whatever was detected (a "
+            "warning says when the outcome is not the scenario's: --strict makes it exit 2); 130 "
+            "on Ctrl-C, with the partial summary."
         ),
     )
     parser.add_argument(
@@ -75,6 +77,12 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--no-plot", action="store_true", help="do not draw the event plot")
     parser.add_argument(
         "--json", action="store_true", help="one JSON line per timeline event, then a summary"
+    )
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 2 when a warning says the run went wrong (a collision not detected, a stop "
+        "before the contact, a learning that never finished)",
     )
     parser.set_defaults(func=_demo)
 
@@ -108,6 +116,10 @@ class DemoOutcome:
     force_at_stop: float | None = None
     cycles: int = 0
     frames_sent: int = 0
+    interrupted: bool = False
+    learning_finished: bool = False
+    learning: list[dict[str, Any]] = field(default_factory=list)
+    """Per joint at the end: the learned Coll_ident, the applied bias, which decided."""
 
 
 def run_demo(
@@ -177,7 +189,7 @@ def run_demo(
                 daemon.handle_message(msg, now)
             daemon.poll(now)
 
-        learning = set_done = contact = False
+        learning = set_done = False
         bias_generation: int | None = None
 
         def plc(now: float) -> None:
@@ -205,15 +217,12 @@ def run_demo(
                     emit(ev)
                 if learning and not set_done and status.bias_generation != bias_generation:
                     set_done = True
-                    learned = [j.coll_bias for j in daemon.detector.export_state().joints]
-                    floor = config.detector.per_joint(config.n_joints)[1]
-                    bias = [max(b, f) for b, f in zip(learned, floor, strict=True)]
                     emit(
                         {
                             "event": "set",
                             "t": round(now, 6),
                             "bias_generation": status.bias_generation,
-                            "coll_bias": [round(b, 4) for b in bias],
+                            "joints": _learning(daemon, config),
                         }
                     )
 
@@ -225,32 +234,13 @@ def run_demo(
 
         n = round(duration * sim.rate_hz)
         end_after_stop = config.events.post_s + 2.0 * sim.period
-        for _ in range(n):
-            bridge.step()
-            now = sim.t
-            pump(now)
-            stop = bridge.receive(0.0)
-            plc(now)
-            first = sim.result.first_contact_t
-            if first is not None and not contact:
-                contact = True
-                emit({"event": "contact", "t": round(first, 6)})
-            if stop is not None:
-                assert bridge.stop_data is not None
-                emit(
-                    {
-                        "event": "stop",
-                        "t": round(now, 6),
-                        "reason": stop.reason.name,
-                        "joints": bridge.result().joints,
-                        "counter": stop.counter,
-                        "frame_id": protocol.stop.frame_id,
-                        "data": bridge.stop_data.hex(),
-                    }
-                )
-            if bridge.stop_frame_t is not None and now >= bridge.stop_frame_t + end_after_stop:
-                break
+        try:
+            _lock_step(n, bridge, sim, pump, plc, emit, protocol, end_after_stop)
+        except KeyboardInterrupt:
+            outcome.interrupted = True
         daemon.shutdown(sim.t)
+        outcome.learning = _learning(daemon, config)
+        outcome.learning_finished = set_done
 
     result = bridge.result()
     outcome.first_contact_t = result.first_contact_t
@@ -267,6 +257,56 @@ def run_demo(
     if collisions or new:
         outcome.event_file = (collisions or new)[0]
     return outcome
+
+
+def _lock_step(
+    n: int,
+    bridge: Any,
+    sim: Any,
+    pump: Callable[[float], None],
+    plc: Callable[[float], None],
+    emit: Emit,
+    protocol: Any,
+    end_after_stop: float,
+) -> None:
+    """The cycles of the run: simulator, frames, daemon, stop frame, PLC, in that order."""
+    contact = False
+    for _ in range(n):
+        bridge.step()
+        now = sim.t
+        pump(now)
+        stop = bridge.receive(0.0)
+        plc(now)
+        first = sim.result.first_contact_t
+        if first is not None and not contact:
+            contact = True
+            emit({"event": "contact", "t": round(first, 6)})
+        if stop is not None:
+            assert bridge.stop_data is not None
+            emit(
+                {
+                    "event": "stop",
+                    "t": round(now, 6),
+                    "reason": stop.reason.name,
+                    "joints": bridge.result().joints,
+                    "counter": stop.counter,
+                    "frame_id": protocol.stop.frame_id,
+                    "data": bridge.stop_data.hex(),
+                }
+            )
+        if bridge.stop_frame_t is not None and now >= bridge.stop_frame_t + end_after_stop:
+            break
+
+
+def _learning(daemon: Any, config: Any) -> list[dict[str, Any]]:
+    """Per joint: the learned Coll_ident, the applied bias and which value decided it."""
+    from vcs_edge.learning import joint_learning
+
+    last = daemon.last_decision
+    joints = joint_learning(
+        daemon.detector.export_state(), config.detector, None if last is None else last.coll_bias
+    )
+    return [j.as_json() for j in joints]
 
 
 # --- the command -----------------------------------------------------------------------------
@@ -291,8 +331,10 @@ class _Timeline:
             )
             text = f"learning: ADAPT_REQ accepted; Coll_bias is learned over {span}"
         elif kind == "set":
-            bias = " ".join(f"{b:.2f}" for b in ev["coll_bias"])
-            text = f"set: learned Coll_bias applied [A]: {bias}"
+            text = (
+                f"set: the learned sensitivity is applied (bias generation "
+                f"{ev['bias_generation']}), per joint [A]:\n" + "\n".join(_table(ev["joints"]))
+            )
         elif kind == "contact":
             text = "first contact: the arm touches the obstacle (simulator ground truth)"
         elif kind == "stop":
@@ -352,6 +394,7 @@ def _demo(args: argparse.Namespace) -> int:
         except PlotDependencyError as exc:
             plot_note = f"plot skipped: {exc}"
     wall = time.perf_counter() - wall0
+    warnings = _warnings(outcome, planned_collision=_has_collision(sc))
     summary = {
         "event": "demo",
         "first_contact_t": _r(outcome.first_contact_t),
@@ -362,22 +405,62 @@ def _demo(args: argparse.Namespace) -> int:
         "cycles": outcome.cycles,
         "event_file": str(outcome.event_file) if outcome.event_file else None,
         "plot": str(plot_path) if plot_path else None,
+        "learning": outcome.learning,
+        "interrupted": outcome.interrupted,
+        "warnings": warnings,
     }
     if plot_note:
         print(f"vcs-edge demo: {plot_note}", file=sys.stderr)
+    for w in warnings:
+        print(f"vcs-edge demo: warning: {w['message']}", file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps(summary), flush=True)
     else:
-        _print_summary(outcome, plot_path, wall)
-    return 0 if outcome.stop_frame_t is not None else EXIT_NO_STOP
+        _print_summary(outcome, plot_path, wall, planned_collision=_has_collision(sc))
+    if outcome.interrupted:
+        return ExitCode.INTERRUPTED
+    return ExitCode.USAGE if args.strict and warnings else ExitCode.OK
+
+
+def _has_collision(sc: Any) -> bool:
+    """Whether the scenario plans a contact (a box in the path, or a force ramp)."""
+    from vcs_edge.sim.scenarios import Fixture, planned_contact
+
+    return planned_contact(sc.name) is not None and sc.fixture is not Fixture.NONE
+
+
+def _warnings(outcome: DemoOutcome, *, planned_collision: bool) -> list[dict[str, str]]:
+    out = []
+    if outcome.interrupted:
+        out.append(("interrupted", "interrupted: the summary covers only the part run"))
+    elif planned_collision and outcome.stop_frame_t is None:
+        out.append(("not_detected", "the scenario's collision was not detected (no stop frame)"))
+    if outcome.stop_frame_t is not None and outcome.detection_time_s is None:
+        out.append(("false_stop", "the stop frame came before any contact (a false alarm)"))
+    if not outcome.learning_finished and not outcome.interrupted:
+        out.append(("learning_unfinished", "the learning requested never finished"))
+    return [{"kind": k, "message": m} for k, m in out]
+
+
+def _table(joints: list[dict[str, Any]]) -> list[str]:
+    from vcs_edge.learning import JointLearning, learning_table
+
+    rows = [JointLearning.from_json(j) for j in joints]
+    return [" " * 14 + line for line in learning_table(rows)]
 
 
 def _r(value: float | None) -> float | None:
     return None if value is None else round(value, 6)
 
 
-def _print_summary(outcome: DemoOutcome, plot_path: Path | None, wall: float) -> None:
-    if outcome.stop_frame_t is None:
+def _print_summary(
+    outcome: DemoOutcome, plot_path: Path | None, wall: float, *, planned_collision: bool
+) -> None:
+    if outcome.interrupted:
+        print("  interrupted: the run did not complete")
+    if outcome.stop_frame_t is None and not planned_collision:
+        print("  no stop frame: the scenario has no collision (as it should be)")
+    elif outcome.stop_frame_t is None:
         print("  no stop frame came back: the collision was not detected")
     elif outcome.detection_time_s is None:
         print("  the stop came before any contact (a false alarm)")

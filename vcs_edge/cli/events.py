@@ -13,12 +13,18 @@ def add_subparser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "events",
         help="list the daemon's collision and fault event files",
-        description="List event files, oldest first: time, kind, joints, reason, file.",
+        description="List event files, oldest first: time, kind, joints, reason, file; "
+        "--learning adds per joint the learned Coll_ident, the applied bias and which decided.",
     )
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--dir", help="event directory")
     where.add_argument("--config", metavar="ROBOT.yaml", help="take events.dir from the config")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    parser.add_argument(
+        "--learning",
+        action="store_true",
+        help="per event and joint: the learned Coll_ident, the applied bias, which decided",
+    )
     parser.set_defaults(func=_events)
 
 
@@ -40,10 +46,23 @@ def _events(args: argparse.Namespace) -> int:
             print(json.dumps({**(meta or {"damaged": True}), "path": str(path)}, default=str))
             continue
         if meta is None:
-            print(f"{'?':24} {'damaged':16} {'':12} {path.name}")
+            print(f"{'?':24} {'damaged':16} {'':12} {'':12} {path.name}")
             continue
         wall = float(meta.get("wall_time", 0.0))
         when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(wall))
         joints = ",".join(str(j) for j in meta.get("joints", [])) or "-"
-        print(f"{when:24} {meta.get('kind', '?'):16} joints={joints:6} {path.name}")
+        reason = str(meta.get("reason") or "-")
+        print(f"{when:24} {meta.get('kind', '?'):16} joints={joints:6} {reason:12} {path.name}")
+        if args.learning:
+            for line in _learning(meta):
+                print(line)
     return 0
+
+
+def _learning(meta: dict[str, Any]) -> list[str]:
+    from vcs_edge.learning import JointLearning, learning_table
+
+    rows = meta.get("learning")
+    if not rows:
+        return ["  (no learning recorded in this event: written by an older vcs-edge)"]
+    return learning_table([JointLearning.from_json(j) for j in rows])

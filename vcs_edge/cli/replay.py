@@ -3,7 +3,13 @@
 A plain ``.csv`` is the tabular contract (columns ``t``, ``i_k``, ``idm_k``, ``cycle_start`` by
 default). A python-can log (``.log``, ``.asc``, ``.blf``, ``.trc``, or python-can's CSV with
 ``--format can-csv``) goes through the daemon's decode → pair → detect pipeline and needs
-``--config``.
+``--config``. Both give the same decisions on the same samples.
+
+The summary gives, per joint, the learned Coll_ident, the applied bias (after floor and guard),
+which of them decided, and the peak |R|/S_coll over the tested samples. A result that would
+mislead (no frame matched the config, most samples rejected, a learning that never finished,
+--adapt-at past the end, Ctrl-C) gets a warning on stderr and in the JSON summary; --strict makes
+it exit 2. Ctrl-C prints the partial summary, marked interrupted, and exits 130.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ import json
 import sys
 from typing import Any
 
+from vcs_edge.cli.exits import ExitCode
 from vcs_edge.detector import DEFAULT, Detector, DetectorParams
 from vcs_edge.errors import InputError
 from vcs_edge.replay.state_file import load_state_file, save_state_file
@@ -49,6 +56,9 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--rearm", type=_non_negative_float, default=0.5, metavar="SECONDS",
                    help="a new event needs this long without any trip (default 0.5)")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 2 when a warning says the result may mislead (no frame matched, "
+                        "most samples rejected, learning unfinished, --adapt-at past the end)")
     p.set_defaults(func=run)
 
 
@@ -129,9 +139,28 @@ def run(args: argparse.Namespace) -> int:
     params, config = _params(args)
     is_can_log = args.format == "can-csv" or args.file.lower().endswith(CAN_LOG_SUFFIXES)
     emit = (lambda obj: print(json.dumps(obj), flush=True)) if args.json else None
+    events: list[Any] = []
+    on_event = (lambda e: emit(e.as_json())) if emit else events.append
     if is_can_log:
-        return _run_can_log(args, params, config, emit)
+        summary = _run_can_log(args, params, config, on_event)
+    else:
+        summary = _run_table(args, params, config, on_event)
+    for w in summary.warnings:
+        print(f"vcs-edge replay: warning: {w.message}", file=sys.stderr, flush=True)
+    if emit:
+        emit(summary.as_json())
+    else:
+        _print_human(args.file, summary, events)
+    if summary.interrupted:
+        return ExitCode.INTERRUPTED
+    if args.strict and summary.warnings:
+        return ExitCode.USAGE
+    return ExitCode.OK
 
+
+def _run_table(
+    args: argparse.Namespace, params: DetectorParams, config: Any, on_event: Any
+) -> Any:
     from vcs_edge.replay.tabular import Columns, iter_rows, open_table, replay_table, resolve
 
     columns = Columns(
@@ -150,55 +179,79 @@ def run(args: argparse.Namespace) -> int:
         raise
     rows = iter_rows(args.file, layout, handle)
     if config is not None and config.n_joints != layout.n_joints:
+        handle.close()
         raise InputError(
             f"the file has {layout.n_joints} joints, {args.config} configures {config.n_joints}",
             path=args.file,
         )
     detector = Detector(layout.n_joints, params)
     load_state_file(args.state, detector)
-    events: list[Any] = []
     progress = _Progress()
-    summary = replay_table(
-        args.file,
-        detector,
-        layout,
-        rows,
-        adapt_at=args.adapt_at,
-        rearm_s=args.rearm,
-        on_event=(lambda e: emit(e.as_json())) if emit else events.append,
-        on_progress=progress,
-    )
-    progress.done()
+    try:
+        summary = replay_table(
+            args.file,
+            detector,
+            layout,
+            rows,
+            adapt_at=args.adapt_at,
+            rearm_s=args.rearm,
+            on_event=on_event,
+            on_progress=progress,
+        )
+    finally:
+        progress.done()
     if args.state:
         save_state_file(args.state, detector.export_state())
-    if emit:
-        emit(summary.as_json())
+    return summary
+
+
+def _print_human(path: str, summary: Any, events: list[Any]) -> None:
+    from vcs_edge.learning import learning_table
+
+    head = f"{path}: "
+    if hasattr(summary, "frames"):
+        head += (
+            f"{summary.frames} frames ({summary.rejected_frames} rejected, "
+            f"{summary.incomplete_cycles} incomplete cycles), "
+        )
+        what = "armed samples"
     else:
-        _print_human(args.file, summary, events, detector)
-    return 0
-
-
-def _print_human(path: str, summary: Any, events: list[Any], detector: Detector) -> None:
-    print(f"{path}: {summary.samples} samples over {summary.duration_s:.3f} s, "
-          f"{summary.rejected_samples} rejected")
+        what = "samples"
+    print(f"{head}{summary.samples} {what} over {summary.duration_s:.3f} s, "
+          f"{summary.rejected_samples} rejected" + (" (interrupted)" if summary.interrupted
+                                                    else ""))
     if not events:
-        print("no collision detected")
+        print("no collision detected" + (" in the part replayed" if summary.interrupted else ""))
     for e in events:
         joints = ", ".join(str(j) for j in e.joints)
         print(f"  collision at t = {e.t:.4f} s on joint(s) {joints}")
-    print(f"{summary.collisions} collision event(s); sensitivity {detector.sensitivity.name}, "
-          f"bias generation {detector.bias_generation}")
+    learning = summary.learning
+    when = ""
+    if learning.started_t is not None:
+        when = f"; learning started at t = {learning.started_t:.3f} s"
+        done = learning.finished_t
+        when += ", never finished" if done is None else f", finished at t = {done:.3f} s"
+    print(f"{summary.collisions} collision event(s); sensitivity {learning.sensitivity.name}, "
+          f"bias generation {learning.bias_generation}{when}")
+    peaks: list[float] | None = [p.ratio for p in summary.peaks]
+    if learning.change_joints:
+        print("  change test (the change of R, D16); the peak is the larger of both tests':")
+        for line in learning_table(learning.change_joints, peaks):
+            print(line)
+        print("  level test (R itself; runs once a learned bias is set):")
+        peaks = None
+    for line in learning_table(learning.joints, peaks):
+        print(line)
 
 
-def _run_can_log(args: argparse.Namespace, params: DetectorParams, config: Any,
-                 emit: Any) -> int:
+def _run_can_log(
+    args: argparse.Namespace, params: DetectorParams, config: Any, on_event: Any
+) -> Any:
     if config is None:
         raise InputError("a CAN log needs --config ROBOT.yaml (DBC and signal mapping)",
                          path=args.file)
-    try:
-        from vcs_edge.replay.canlog import replay_can_log
-    except ImportError:
-        raise InputError("CAN-log replay is not available in this build", path=args.file) from None
+    from vcs_edge.replay.canlog import replay_can_log
+
     fmt = "csv" if args.format == "can-csv" else None
-    return int(replay_can_log(args.file, config, params=params, fmt=fmt, rearm_s=args.rearm,
-                              adapt_at=args.adapt_at, state_path=args.state, emit=emit))
+    return replay_can_log(args.file, config, params=params, fmt=fmt, rearm_s=args.rearm,
+                          adapt_at=args.adapt_at, state_path=args.state, on_event=on_event)

@@ -1,19 +1,20 @@
 """``vcs-edge run --config ROBOT.yaml``: the edge daemon (systemd ``Type=notify``).
 
-Exit codes: 0 clean stop (SIGTERM/SIGINT), 2 invalid config, 3 the bus cannot be opened,
-1 internal error.
+Exit codes (the README's table): 0 clean stop (SIGTERM/SIGINT: a service's normal end), 2 invalid
+config or option, 3 the bus cannot be opened (no CAN support, no such interface), 1 internal
+error. ``vcs-edge check-config`` rejects every config that ``run`` would reject, and builds the
+same objects (:func:`build_loop`).
 """
 
 from __future__ import annotations
 
 import argparse
-import logging
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from vcs_edge.errors import BusFault
-
-EXIT_BUS = 3
+if TYPE_CHECKING:
+    from vcs_edge.config import RobotConfig
+    from vcs_edge.daemon import DaemonLoop
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -33,23 +34,27 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from vcs_edge.config import Mode, load_config
-    from vcs_edge.daemon import DaemonLoop
+    from vcs_edge.config import Mode, load_config, override_bus
 
-    config = load_config(args.config)
-    if args.interface or args.channel:
-        bus = replace(
-            config.bus,
-            interface=args.interface or config.bus.interface,
-            channel=args.channel or config.bus.channel,
-        )
-        config = replace(config, bus=bus)
+    config = override_bus(load_config(args.config), interface=args.interface, channel=args.channel)
     if args.mode:
         config = replace(config, robot=replace(config.robot, mode=Mode(args.mode)))
-    loop = DaemonLoop(config)
-    try:
-        return loop.run()
-    except BusFault as exc:
-        logging.getLogger("vcs_edge.daemon").error("%s", exc)
-        print(f"vcs-edge run: error: {exc}", flush=True, file=__import__("sys").stderr)
-        return EXIT_BUS
+    return build_loop(config).run()  # a BusFault (the bus cannot be opened): exit 3, one line
+
+
+def build_loop(config: RobotConfig, *, check_only: bool = False) -> DaemonLoop:
+    """The daemon's objects for ``config``, as ``run`` builds them: the loop, the daemon, its
+    pipeline (codec, pairer, detector), protocol, state store and event recorder.
+    ``check_only`` (``check-config``): the same objects, but no I/O thread, no sd_notify and a
+    bus that is never opened."""
+    from vcs_edge.daemon import DaemonLoop, IoWorker, Notifier
+
+    if not check_only:
+        return DaemonLoop(config)
+    return DaemonLoop(
+        config, bus_factory=_no_bus, notifier=Notifier(""), worker=IoWorker(threaded=False)
+    )
+
+
+def _no_bus(config: RobotConfig, filters: list[Any]) -> Any:
+    raise AssertionError("check-config does not open the bus")

@@ -8,23 +8,23 @@ brakes the simulated robot on the first valid one. At the end ``--json`` prints 
     {"event": "sim", "first_contact_t": ..., "stop_frame_t": ..., "detection_time_s": ...,
      "cycles": N, "frames_sent": M, "armed": true}
 
-Exit 0 when the run ended (stop frame or not; SIGTERM/SIGINT end it early, the summary is still
-printed); 2 bad arguments or config; 3 the bus cannot be opened.
+(with ``"interrupted": true`` when SIGTERM/SIGINT ended it early). Exit codes (the README's
+table): 0 the run ended (stop frame or not); 130 a signal ended it early (the summary is still
+printed, marked interrupted); 2 bad arguments or config; 3 the bus cannot be opened.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
-from dataclasses import replace
 from typing import Any
 
-from vcs_edge.errors import ConfigError
-
-EXIT_BUS = 3
+from vcs_edge.cli.exits import ExitCode
+from vcs_edge.errors import BusFault, ConfigError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -86,23 +86,15 @@ def _sim_bridge(args: argparse.Namespace) -> int:
 def _bridge(args: argparse.Namespace, stopping: threading.Event) -> int:
     import can
 
-    from vcs_edge.config import load_config
+    from vcs_edge.config import load_config, override_bus
+    from vcs_edge.daemon.loop import bus_open_error
     from vcs_edge.sim.bridge import SimBridge, stop_filters
     from vcs_edge.sim.scenarios import default_duration
     from vcs_edge.sim.simulation import Simulation
 
     if not args.rate > 0:
         raise ConfigError(f"--rate must be positive, got {args.rate}")
-    config = load_config(args.config)
-    if args.interface or args.channel:
-        config = replace(
-            config,
-            bus=replace(
-                config.bus,
-                interface=args.interface or config.bus.interface,
-                channel=args.channel or config.bus.channel,
-            ),
-        )
+    config = override_bus(load_config(args.config), interface=args.interface, channel=args.channel)
     duration = args.duration if args.duration is not None else default_duration(args.scenario)
     if not duration > 0:
         raise ConfigError(f"--duration must be positive, got {duration}")
@@ -124,12 +116,7 @@ def _bridge(args: argparse.Namespace, stopping: threading.Event) -> int:
     try:
         bus = can.Bus(ignore_config=True, can_filters=filters, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
-        print(
-            f"vcs-edge sim-bridge: error: cannot open bus {config.bus.interface}:"
-            f"{config.bus.channel}: {exc}",
-            file=sys.stderr,
-        )
-        return EXIT_BUS
+        raise BusFault(bus_open_error(config.bus.interface, config.bus.channel, exc)) from exc
 
     try:
         bridge = SimBridge(sim, codec, protocol, bus)
@@ -137,14 +124,16 @@ def _bridge(args: argparse.Namespace, stopping: threading.Event) -> int:
     finally:
         bus.shutdown()
 
+    interrupted = stopping.is_set() and result.cycles < math.ceil(duration * sim.rate_hz - 1e-9)
     if args.json:
-        print(json.dumps(result.as_json()), flush=True)
+        print(json.dumps({**result.as_json(), "interrupted": interrupted}), flush=True)
     else:
         det = result.detection_time_s
         print(
             f"{result.cycles} cycles, {result.frames_sent} frames sent; first contact "
             f"{_fmt(result.first_contact_t)}, stop frame {_fmt(result.stop_frame_t)}, "
-            f"detection time {'-' if det is None else f'{det * 1000:.1f} ms'}",
+            f"detection time {'-' if det is None else f'{det * 1000:.1f} ms'}"
+            + (" (interrupted)" if interrupted else ""),
             flush=True,
         )
     if result.send_errors or result.stops_rejected or result.overruns:
@@ -153,7 +142,7 @@ def _bridge(args: argparse.Namespace, stopping: threading.Event) -> int:
             f"invalid stop frames, {result.overruns} real-time overruns",
             file=sys.stderr,
         )
-    return 0
+    return ExitCode.INTERRUPTED if interrupted else ExitCode.OK
 
 
 def _fmt(t: float | None) -> str:

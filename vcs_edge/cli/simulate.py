@@ -9,9 +9,15 @@ import argparse
 import json
 import sys
 from contextlib import ExitStack
+from pathlib import Path
 from typing import Any, TextIO
 
+from vcs_edge.cli.exits import ExitCode
 from vcs_edge.errors import ConfigError
+from vcs_edge.fileio import atomic_path
+
+FORMATS = ("csv", "candump", "asc", "blf", "trc", "can-csv")
+LOG_FORMATS = ("candump", "asc", "blf", "trc", "can-csv")  # to a file only
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -29,7 +35,25 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--duration", type=float, help="seconds of robot time (default: preset)")
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (1000)")
     parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (0)")
-    parser.add_argument("--out", default="-", help="CSV file (default: standard output)")
+    parser.add_argument(
+        "--out",
+        help="output file, written whole or not at all ('-': standard output; needed on a "
+        "terminal)",
+    )
+    parser.add_argument(
+        "--format",
+        choices=FORMATS,
+        default="csv",
+        help="csv (default: the table 'vcs-edge replay' reads), or the CAN frames the bridge "
+        "would send as a python-can log: candump (candump -L, for canplayer), asc, blf, trc, "
+        "can-csv",
+    )
+    parser.add_argument(
+        "--config",
+        metavar="ROBOT.yaml",
+        help="CAN log formats: the config whose DBC and signals encode the frames (default: the "
+        "packaged ns12.yaml)",
+    )
     parser.add_argument("--arm", help="ns12 (default) or puma560")
     parser.add_argument("--material", help="rigid, cardboard, polystyrene or foam")
     parser.add_argument("--position", help="NR (near the base) or EOS (edge of the workspace)")
@@ -114,6 +138,16 @@ def _list_scenarios(out: TextIO) -> None:
         )
 
 
+class _LogBus:
+    """What :class:`~vcs_edge.sim.bridge.SimBridge` sends to: a python-can log writer."""
+
+    def __init__(self, writer: Any) -> None:
+        self.writer = writer
+
+    def send(self, msg: Any, timeout: float | None = None) -> None:
+        self.writer.on_message_received(msg)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.list_scenarios:
         _list_scenarios(sys.stdout)
@@ -125,11 +159,21 @@ def run(args: argparse.Namespace) -> int:
             print(f"{key:24s} {text}")
         return 0
 
-    from vcs_edge.sim.csvout import write_csv
     from vcs_edge.sim.params import Pacing
     from vcs_edge.sim.scenarios import default_duration
     from vcs_edge.sim.simulation import Simulation
 
+    fmt = args.format
+    out_name = args.out
+    if out_name is None:
+        if sys.stdout.isatty() or fmt in LOG_FORMATS:
+            raise ConfigError(
+                "give --out FILE (or --out - to write the "
+                f"{'CSV' if fmt == 'csv' else fmt + ' log'} to standard output)"
+            )
+        out_name = "-"
+    if out_name == "-" and fmt in LOG_FORMATS:
+        raise ConfigError(f"--format {fmt} needs --out FILE")
     duration = args.duration if args.duration is not None else default_duration(args.scenario)
     if not duration > 0:
         raise ConfigError(f"--duration must be positive, got {duration}")
@@ -142,18 +186,31 @@ def run(args: argparse.Namespace) -> int:
     )
     n_samples = round(duration * sim.rate_hz)
     stop_at = args.stop_at
+    written = 0
+    interrupted = False
 
-    def samples() -> Any:
-        for _ in range(n_samples):
-            if stop_at is not None and sim.t >= stop_at - 1e-9:
-                sim.request_stop("--stop-at")
-            yield sim.step()
+    def stop_check() -> None:
+        if stop_at is not None and sim.t >= stop_at - 1e-9:
+            sim.request_stop("--stop-at")
 
-    with ExitStack() as stack:
-        out: TextIO = sys.stdout
-        if args.out != "-":
-            out = stack.enter_context(open(args.out, "w", encoding="ascii", newline="\n"))
-        write_csv(samples(), out, sim.n_joints)
+    try:
+        with ExitStack() as stack:
+            target: Path | None = None
+            if out_name != "-":  # Ctrl-C removes the temporary file: no partial file is left
+                target = stack.enter_context(atomic_path(Path(out_name)))
+            if fmt == "csv":
+                written = _write_csv(sim, n_samples, stop_check, target)
+            else:
+                assert target is not None
+                written = _write_can_log(args, sim, n_samples, stop_check, target, fmt)
+    except KeyboardInterrupt:
+        interrupted = True
+    if interrupted:
+        print(
+            f"vcs-edge simulate: interrupted after {sim.result.samples} samples; "
+            + ("the output is partial" if out_name == "-" else f"{out_name} not written"),
+            file=sys.stderr,
+        )
     if args.summary:
         result = sim.result
         print(
@@ -166,8 +223,58 @@ def run(args: argparse.Namespace) -> int:
                     "detection_time": result.detection_time,
                     "peak_force": round(result.peak_force, 2),
                     "force_at_stop": result.force_at_stop,
+                    "format": fmt,
+                    "rows_or_frames": written,
+                    "interrupted": interrupted,
                 }
             ),
             file=sys.stderr,
         )
-    return 0
+    return ExitCode.INTERRUPTED if interrupted else ExitCode.OK
+
+
+def _write_csv(sim: Any, n: int, stop_check: Any, target: Path | None) -> int:
+    from vcs_edge.sim.csvout import write_csv
+
+    def samples() -> Any:
+        for _ in range(n):
+            stop_check()
+            yield sim.step()
+
+    if target is None:
+        return write_csv(samples(), sys.stdout, sim.n_joints)
+    with open(target, "w", encoding="ascii", newline="\n") as out:
+        return write_csv(samples(), out, sim.n_joints)
+
+
+def _write_can_log(
+    args: argparse.Namespace, sim: Any, n: int, stop_check: Any, target: Path, fmt: str
+) -> int:
+    """The frames the bridge sends for each cycle (:class:`~vcs_edge.sim.bridge.SimBridge`,
+    the config's codec: cycle counter, Armed, CycleStart), timestamped with the sample time."""
+    import can
+
+    from vcs_edge.cli.demo import packaged_config
+    from vcs_edge.config import load_config
+    from vcs_edge.sim.bridge import SimBridge
+
+    with ExitStack() as stack:
+        config_path = Path(args.config) if args.config else stack.enter_context(packaged_config())
+        config = load_config(config_path)
+    writer_cls = {
+        "candump": can.CanutilsLogWriter,
+        "asc": can.ASCWriter,
+        "blf": can.BLFWriter,
+        "trc": can.TRCWriter,
+        "can-csv": can.CSVWriter,
+    }[fmt]
+    writer = writer_cls(str(target))
+    try:
+        bus: Any = _LogBus(writer)
+        bridge = SimBridge(sim, config.codec(), config.protocol_frames(), bus)
+        for _ in range(n):
+            stop_check()
+            bridge.step()
+    finally:
+        writer.stop()
+    return bridge.frames_sent

@@ -31,6 +31,7 @@ import can
 from vcs_edge import __version__
 from vcs_edge.config import Mode, Reaction, RobotConfig
 from vcs_edge.daemon.events import EventRecorder, IoWorker
+from vcs_edge.daemon.mute import MuteBudget
 from vcs_edge.daemon.states import Action, Input, transition
 from vcs_edge.daemon.store import StateStore
 from vcs_edge.daemon.supervisor import ErrorKind, ErrorRate, RateLimitedLog, classify_error_frame
@@ -48,6 +49,7 @@ from vcs_edge.frames import (
     StopFrame,
     StopReason,
 )
+from vcs_edge.learning import joint_learning
 from vcs_edge.pipeline import EventMerger, Pipeline, Step
 
 log = logging.getLogger("vcs_edge.daemon")
@@ -118,7 +120,11 @@ class Daemon:
         self.config_hash = config.config_hash
         self.worker = worker or IoWorker()
         self.store: StateStore | None = (
-            StateStore(config.state.dir, self.config_hash, self.n_joints) if persist else None
+            StateStore(
+                config.state.dir, self.config_hash, self.n_joints, config.state.coll_bias_max_a
+            )
+            if persist
+            else None
         )
         ev = config.events
         self.recorder = EventRecorder(
@@ -143,6 +149,8 @@ class Daemon:
 
         self.state = DaemonState.STARTING
         self.last_stop_reason: StopReason | None = None
+        self.last_decision: Decision | None = None
+        """The decision of the last armed sample the detector tested (not rejected)."""
         self.counts: Counter[str] = Counter()
         self.profile = 0
         self._profiles: dict[int, DetectorState] = {}
@@ -151,6 +159,8 @@ class Daemon:
         self._armed = False
         self._last_sample_at = 0.0
         self._mute_until: float | None = None
+        sup = config.supervision
+        self.mute_budget = MuteBudget(sup.mute_budget_s, sup.mute_window_s)
         self._stop_counter = 0
         self._stop_queue: deque[tuple[float, _StopEvent, can.Message]] = deque()
         self._stop_event: _StopEvent | None = None  # the latest stop sent or attempted
@@ -263,6 +273,8 @@ class Daemon:
         if sample.armed is not self._armed:
             self._armed = sample.armed
             self._poll_due = now  # the input timeout starts or stops applying
+        if d is not None and not d.rejected:
+            self.last_decision = d
         if d is not None and d.any_collision:
             # Muted or observing: merge trips into events (no latch holds them back).
             opens = self._merger.feed(d)
@@ -289,6 +301,19 @@ class Daemon:
             self._next_status = now
             self._wake(now)
             return
+        if command.code is CommandCode.MUTE and self._mute_over_budget(now):
+            sup = self.config.supervision
+            self.validator.last_result = CommandResult.REFUSED
+            self.counts["commands_refused"] += 1
+            self.counts["mutes_over_budget"] += 1
+            log.warning(
+                "command MUTE refused: the mute budget (%g s in any %g s) is used up",
+                sup.mute_budget_s,
+                sup.mute_window_s,
+            )
+            self._next_status = now
+            self._wake(now)
+            return
         tr = self._apply(_COMMAND_INPUT[command.code], now, argument=command.argument)
         if Action.REFUSE in tr.actions:
             self.validator.last_result = CommandResult.REFUSED
@@ -304,6 +329,13 @@ class Daemon:
             )
         self._next_status = now  # the sender sees the result in the next status frame
         self._wake(now)
+
+    def _mute_over_budget(self, now: float) -> bool:
+        """A MUTE the state machine would start, with nothing left of the mute budget."""
+        starts = (
+            Action.START_MUTE in transition(self.state, Input.MUTE, observe=self.observe).actions
+        )
+        return starts and self.mute_budget.left(now) <= 0
 
     def _on_error_frame(self, msg: can.Message, now: float) -> None:
         self.counts["error_frames"] += 1
@@ -407,10 +439,16 @@ class Daemon:
         self.state = tr.state
         if Action.END_MUTE in actions:
             self._mute_until = None
+            self.mute_budget.end(now)
         if Action.START_MUTE in actions:
-            self._mute_until = now + self.config.supervision.mute_max_s
+            length = self.mute_budget.grant(now, self.config.supervision.mute_max_s)
+            self._mute_until = now + length
             self._wake(now)
-            log.warning("MUTED for at most %.1f s", self.config.supervision.mute_max_s)
+            log.warning(
+                "MUTED for at most %.1f s (%.1f s of the mute budget left after it)",
+                length,
+                self.mute_budget.budget_s - self.mute_budget.used(now) - length,
+            )
         if Action.CLEAR_STOP in actions:
             self.last_stop_reason = None
             self._outage = False  # a bus still failing after a RESET is a new bus fault
@@ -628,6 +666,15 @@ class Daemon:
             "stop_pending": self._pending_stop is not None,
         }
         t = self._last_t()
+        last = decision if decision is not None else self.last_decision
+        meta["learning"] = [
+            j.as_json()
+            for j in joint_learning(
+                self.pipeline.detector.export_state(),
+                self.config.detector,
+                None if last is None else last.coll_bias,
+            )
+        ]
         if decision is not None:
             t = decision.t
             meta.update(

@@ -26,6 +26,7 @@ healthy (the loop is doing what a restart would do); so is an idle robot on a wo
 
 from __future__ import annotations
 
+import errno
 import gc
 import logging
 import signal
@@ -64,9 +65,22 @@ def open_bus(config: RobotConfig, filters: list[Any]) -> can.BusABC:
     try:
         return can.Bus(ignore_config=True, can_filters=filters, **config.bus.bus_kwargs())
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
-        raise BusFault(
-            f"cannot open bus {config.bus.interface}:{config.bus.channel}: {exc}"
-        ) from exc
+        raise BusFault(bus_open_error(config.bus.interface, config.bus.channel, exc)) from exc
+
+
+def bus_open_error(interface: str, channel: str, exc: BaseException) -> str:
+    """The one-line message for a bus that cannot be opened, with what to do about it."""
+    text = f"cannot open bus {interface}:{channel}: {exc}"
+    errno_ = getattr(exc, "errno", None) or getattr(exc.__cause__, "errno", None)
+    if errno_ == errno.EAFNOSUPPORT or "Errno 97" in str(exc):
+        return (
+            f"cannot open bus {interface}:{channel}: this kernel has no SocketCAN support "
+            "(load it: modprobe can_raw, and vcan for a virtual bus; or use --interface "
+            "virtual for a test)"
+        )
+    if errno_ == errno.ENODEV or "No such device" in str(exc):
+        text += f" (is the interface {channel} up? ip link show {channel})"
+    return text
 
 
 class DaemonLoop:

@@ -4,8 +4,12 @@ Each file holds the detector's :class:`~vcs_edge.detector.DetectorState` (Coll_b
 adaptation time per joint) and the config hash it was learned with. Writes are atomic: a temp
 file in the same directory, fsync, rename, fsync of the directory. Loading never raises:
 
-* a file that does not parse is moved aside as ``*.corrupt`` and the profile starts from
-  Coll_bias0;
+* a file that does not parse, or breaks the schema, is moved aside as ``*.corrupt`` and the
+  profile starts from Coll_bias0. The schema is strict, since a state file decides how blind
+  the monitor is: at most :data:`MAX_FILE_BYTES`, JSON nested as saved (deeper nesting is a
+  parse error, not a crash), no coercion (``DetectorState.from_dict``), and every bias value
+  (Coll_bias, Coll_bias0, target, Coll_ident) at most ``state.coll_bias_max_a``: a file with
+  ``coll_bias: 1000`` would otherwise load and a 30 A collision would not stop the robot;
 * a file of another config (hash differs) is moved aside as ``*.<hash>.stale`` (kept, not
   loaded);
 * a state saved during a learning (``learning_interrupted``) holds the state applied before that
@@ -31,6 +35,11 @@ from vcs_edge.fileio import atomic_write
 log = logging.getLogger(__name__)
 
 FORMAT = 1
+#: A 12-joint profile file is about 4 kB; anything much larger is not one of ours, and is not
+#: read into memory.
+MAX_FILE_BYTES = 256 * 1024
+#: The fields of a joint's bias block bounded by ``state.coll_bias_max_a`` (all in A).
+BIAS_FIELDS = ("coll_bias", "coll0", "target", "coll_ident")
 
 
 @dataclass
@@ -53,11 +62,44 @@ def _move_aside(path: Path, suffix: str) -> Path:
     return target
 
 
+def _read_json(path: Path) -> Any:
+    """The file's JSON, bounded in size; a nesting too deep for the parser is a ValueError."""
+    with path.open("rb") as f:
+        raw = f.read(MAX_FILE_BYTES + 1)
+    if len(raw) > MAX_FILE_BYTES:
+        raise ValueError(f"larger than {MAX_FILE_BYTES} bytes: not a state file")
+    try:
+        return json.loads(raw)
+    except RecursionError:
+        raise ValueError("JSON nested too deep") from None
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def bias_beyond(state: DetectorState, limit: float) -> str | None:
+    """The first bias value of ``state`` above ``limit`` A, described, or None."""
+    for block, joints in (("level", state.joints), ("change", state.change)):
+        for j, joint in enumerate(joints):
+            for name in BIAS_FIELDS:
+                value = getattr(joint, name)
+                if value > limit:
+                    return (
+                        f"joint {j + 1} {name} = {value:g} A ({block} test) is above "
+                        f"state.coll_bias_max_a = {limit:g} A"
+                    )
+    return None
+
+
 class StateStore:
-    def __init__(self, directory: Path, config_hash: str, n_joints: int) -> None:
+    def __init__(
+        self, directory: Path, config_hash: str, n_joints: int, coll_bias_max_a: float
+    ) -> None:
         self.dir = Path(directory)
         self.config_hash = config_hash
         self.n_joints = n_joints
+        self.coll_bias_max_a = coll_bias_max_a
         self.saves = 0
         self.failures = 0
 
@@ -71,6 +113,14 @@ class StateStore:
     # --- save ------------------------------------------------------------------------------
 
     def save(self, profile: int, state: DetectorState, wall_time: float) -> bool:
+        beyond = bias_beyond(state, self.coll_bias_max_a)
+        if beyond is not None:  # saved all the same: the file says what the detector applies
+            log.error(
+                "profile %d: learned %s; the next start will reject this state file and "
+                "start the profile from Coll_bias0 (raise the bound if the value is right)",
+                profile,
+                beyond,
+            )
         doc = {
             "format": FORMAT,
             "version": __version__,
@@ -114,9 +164,11 @@ class StateStore:
 
     def _load_profile(self, path: Path, profile: int, report: LoadReport) -> None:
         try:
-            doc = json.loads(path.read_bytes())
-            if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-                raise ValueError("not a vcs-edge state file of format 1")
+            doc = _read_json(path)
+            if not isinstance(doc, dict) or not _is_int(doc.get("format")):
+                raise ValueError("not a vcs-edge state file")
+            if doc["format"] != FORMAT:
+                raise ValueError(f"format {doc['format']}, expected {FORMAT}")
             if doc.get("config_hash") != self.config_hash:
                 old = str(doc.get("config_hash"))[:16]
                 moved = _move_aside(path, f".{old}.stale")
@@ -130,9 +182,18 @@ class StateStore:
                     moved.name,
                 )
                 return
+            if not (_is_int(doc.get("n_joints")) and _is_int(doc.get("profile"))):
+                raise ValueError("n_joints and profile must be integers")
             state = DetectorState.from_dict(doc["state"])
-            if len(state.joints) != self.n_joints or doc.get("profile") != profile:
-                raise ValueError("joint count or profile does not match")
+            if len(state.joints) != self.n_joints or doc["n_joints"] != self.n_joints:
+                raise ValueError(f"{len(state.joints)} joints, the robot has {self.n_joints}")
+            if state.change and len(state.change) != self.n_joints:
+                raise ValueError(f"{len(state.change)} change-test joints, not {self.n_joints}")
+            if doc["profile"] != profile:
+                raise ValueError(f"holds profile {doc['profile']}, not {profile}")
+            beyond = bias_beyond(state, self.coll_bias_max_a)
+            if beyond is not None:
+                raise ValueError(beyond)
         except (OSError, ValueError, KeyError, TypeError) as exc:
             try:
                 moved = _move_aside(path, ".corrupt")
@@ -163,10 +224,14 @@ class StateStore:
         if not path.exists():
             return 0
         try:
-            doc = json.loads(path.read_bytes())
+            doc = _read_json(path)
+            if not isinstance(doc, dict):
+                raise ValueError("not an object")
             profile = doc["active_profile"]
-            if not isinstance(profile, int) or not 0 <= profile < n_profiles:
-                raise ValueError(f"active_profile {profile!r} out of range")
+            if not isinstance(profile, int) or isinstance(profile, bool):
+                raise ValueError(f"active_profile {profile!r} is not an integer")
+            if not 0 <= profile < n_profiles:
+                raise ValueError(f"active_profile {profile} out of range")
             return profile
         except (OSError, ValueError, KeyError, TypeError) as exc:
             with contextlib.suppress(OSError):

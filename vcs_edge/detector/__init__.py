@@ -3,28 +3,30 @@
 No clock, bus, files or logging: time comes from the samples. See docs/detector.md.
 """
 
-from vcs_edge.detector.detector import (
-    MAX_JOINTS,
-    BatchResult,
-    Decision,
-    Detector,
-    DetectorCounters,
-    DetectorState,
-    Sample,
-)
+from vcs_edge.detector.detector import MAX_JOINTS, Detector
 from vcs_edge.detector.motion import MotionState
 from vcs_edge.detector.params import (
     DEFAULT,
+    LEVEL_ONLY,
     PAPER_LITERAL,
     PRESETS,
     BiasGuard,
     DetectorParams,
+    LevelTest,
     preset,
 )
 from vcs_edge.detector.sensitivity import JointSensitivity, SensitivityState
+from vcs_edge.detector.values import (
+    BatchResult,
+    Decision,
+    DetectorCounters,
+    DetectorState,
+    Sample,
+)
 
 __all__ = [
     "DEFAULT",
+    "LEVEL_ONLY",
     "MAX_JOINTS",
     "PAPER_LITERAL",
     "PRESETS",
@@ -36,6 +38,7 @@ __all__ = [
     "DetectorParams",
     "DetectorState",
     "JointSensitivity",
+    "LevelTest",
     "MotionState",
     "Sample",
     "SensitivityState",

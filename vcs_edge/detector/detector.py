@@ -2,13 +2,14 @@
 
 One sample per control cycle goes through, per joint (Fig. 12b):
 
-1. the identical low-pass on I and I_DM and their derivatives (:mod:`.filters`);
-2. the residue R = I − I_DM (eq. 1);
-3. the motion FSM with its noise bounds (:mod:`.motion`);
-4. m̂err from the residue delayed by ``estimator_delay_s`` (:mod:`.model_error`, eqs. 7–11);
-5. the bias-estimation block: S_ident (eqs. 12–13), Coll_bias (eqs. 14–16; :mod:`.sensitivity`);
-6. S = m̂err + Coll_bias (eq. 4), S_coll = α·S (eq. 17), and the test |R| > S_coll (eq. 3),
-   skipped in MOVING.
+1. the identical low-pass on I and I_DM and their derivatives (:mod:`.filters`), and the
+   residue R = I − I_DM (eq. 1) through its own low-pass (D16);
+2. the motion FSM with its noise bounds (:mod:`.motion`);
+3. two tests, each a :class:`~.channel.Channel` (m̂err from its statistic delayed by
+   ``estimator_delay_s``, eqs. 7–11; the bias-estimation block, eqs. 12–16; S = m̂err + Coll_bias
+   and S_coll = α·S, eqs. 4 and 17): the level test on |R| (the paper's, eq. 3), which runs once
+   a learned bias is set (``level_test``), and the change test on the change of R over
+   ``residue_change_s`` (D16); either trips the joint; neither runs in MOVING (§3.2).
 
 After a trip, the joint's estimators stop learning (the collision is not model error) for at
 most ``freeze_max_s`` (docs/detector.md, D7). Time comes from the samples only; the detector has
@@ -21,23 +22,27 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, NamedTuple
+from dataclasses import replace
+from typing import TYPE_CHECKING
 
+from vcs_edge.detector.channel import Channel
 from vcs_edge.detector.filters import CascadeLowPass, section_gain, section_omega
-from vcs_edge.detector.model_error import ModelErrorEstimator
 from vcs_edge.detector.motion import IMPULSE, MOVING, STEADY, MotionMonitor, MotionState
-from vcs_edge.detector.params import DEFAULT, BiasGuard, DetectorParams
+from vcs_edge.detector.params import DEFAULT, BiasGuard, DetectorParams, LevelTest
 from vcs_edge.detector.sensitivity import (
-    BiasEstimator,
-    JointSensitivity,
     SensitivityState,
     Service,
     advance,
 )
+from vcs_edge.detector.values import (
+    BatchResult,
+    Decision,
+    DetectorCounters,
+    DetectorState,
+    Sample,
+)
 
 if TYPE_CHECKING:
-    import numpy as np
     import numpy.typing as npt
 
 MAX_JOINTS = 12
@@ -45,131 +50,31 @@ MAX_ABS_CURRENT_A = 1.0e4
 """A larger |current| is not a drive's: the sample is rejected (it would overflow the filters)."""
 
 
-@dataclass(frozen=True, slots=True)
-class Sample:
-    """One control cycle: time (s), measured currents I and model currents I_DM (A)."""
-
-    t: float
-    measured: Sequence[float]
-    model: Sequence[float]
-    adapt_request: bool = False
-    """The paper's AdaptReq: start a learning and adaptation process."""
-    cycle_start: bool = False
-    """A work cycle starts at this sample (counts learning cycles)."""
+_LEARNING = (SensitivityState.INIT, SensitivityState.LEARNING)
 
 
-class Decision(NamedTuple):
-    """The outcome of one sample: the Collision vector and the per-joint diagnostics.
-
-    A named tuple rather than a dataclass: one is built per sample, and a frozen dataclass's
-    field-by-field ``object.__setattr__`` costs more than the rest of a joint's step.
-    """
-
-    t: float
-    collision: tuple[bool, ...]
-    residue: tuple[float, ...]
-    """Signed R (A), eq. 1."""
-    s_coll: tuple[float, ...]
-    """The applied threshold α·S (A), eq. 17."""
-    s_ident: tuple[float, ...]
-    """The bias-estimation threshold (A), eq. 12."""
-    m_err: tuple[float, ...]
-    """m̂err (A), eqs. 8–9."""
-    coll_bias: tuple[float, ...]
-    """The applied Coll_bias (A), eq. 14 with its floor."""
-    motion: tuple[MotionState, ...]
-    sensitivity: SensitivityState
-    bias_generation: int
-    """Rises each time a set service applies a learned bias."""
-    warming_up: bool
-    """True during the warm-up after start, a gap or a restart: no test runs."""
-    rejected: bool = False
-    """The sample was refused (NaN, inf, wrong length, time not increasing)."""
-
-    @property
-    def any_collision(self) -> bool:
-        return any(self.collision)
-
-    @property
-    def joints(self) -> tuple[int, ...]:
-        """1-based joints that tripped."""
-        return tuple(j + 1 for j, c in enumerate(self.collision) if c)
-
-
-@dataclass(frozen=True, slots=True)
-class DetectorState:
-    """The learned sensitivity, a plain serialisable value (see :meth:`as_dict`)."""
-
-    joints: tuple[JointSensitivity, ...]
-    bias_generation: int
-    learning_interrupted: bool = False
-    """Saved while a learning ran; restoring it resumes the bias applied before that learning."""
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "bias_generation": self.bias_generation,
-            "learning_interrupted": self.learning_interrupted,
-            "joints": [
-                {
-                    "coll_bias": j.coll_bias,
-                    "coll0": j.coll0,
-                    "target": j.target,
-                    "coll_ident": j.coll_ident,
-                    "t_adapt": j.t_adapt,
-                    "adapting": j.adapting,
-                    "learned": j.learned,
-                }
-                for j in self.joints
-            ],
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DetectorState:
-        """Inverse of :meth:`as_dict`; raises KeyError/TypeError/ValueError on a bad value."""
-        joints = []
-        for j in data["joints"]:
-            values = {k: float(j[k]) for k in ("coll_bias", "coll0", "target", "coll_ident",
-                                                "t_adapt")}
-            for name, v in values.items():
-                if not math.isfinite(v) or v < 0:
-                    raise ValueError(f"{name} = {v!r} is not a finite value ≥ 0")
-            joints.append(
-                JointSensitivity(
-                    adapting=bool(j["adapting"]), learned=bool(j["learned"]), **values
-                )
-            )
-        generation = int(data["bias_generation"])
-        if generation < 0:
-            raise ValueError(f"bias_generation = {generation} is negative")
-        return cls(
-            joints=tuple(joints),
-            bias_generation=generation,
-            learning_interrupted=bool(data.get("learning_interrupted", False)),
-        )
-
-
-@dataclass(frozen=True, slots=True)
-class DetectorCounters:
-    samples: int
-    rejected: int
-    gaps: int
-    ignored_requests: int
+def _ratio(x: float, threshold: float) -> float:
+    """|statistic|/threshold; a zero threshold (a zero floor) makes any residue infinite."""
+    if threshold > 0.0:
+        return x / threshold
+    return math.inf if x > 0.0 else 0.0
 
 
 class _Joint:
     """Per-joint blocks and the trip bookkeeping of the freeze rule."""
 
     __slots__ = (
-        "bias",
-        "delay",
-        "estimator",
+        "change",
         "filt_i",
         "filt_m",
+        "filt_r",
         "freeze_end",
         "freeze_first",
         "freeze_last",
         "freeze_start",
         "frozen",
+        "history",
+        "level",
         "monitor",
         "relearning",
     )
@@ -177,19 +82,29 @@ class _Joint:
     def __init__(self, p: DetectorParams, coll_bias0: float) -> None:
         self.filt_i = CascadeLowPass(p.filter_cutoff_hz, p.filter_order)
         self.filt_m = CascadeLowPass(p.filter_cutoff_hz, p.filter_order)
-        self.monitor = MotionMonitor(p.noise_k, p.impulse_k, p.noise_clip_k, p.noise_floor_aps)
-        self.estimator = ModelErrorEstimator(
-            p.ts_s, p.delta, p.steady_window_s, p.unsteady_buffer_s
+        # The change test's own low-pass on I − I_DM (D16); None: it tests the change of R.
+        self.filt_r = (
+            None
+            if p.change_cutoff_hz is None or p.residue_change_s == 0.0
+            else CascadeLowPass(p.change_cutoff_hz, p.filter_order)
         )
-        self.bias = BiasEstimator(coll_bias0, p.tau_a_s, p.confirm_s)
+        self.monitor = MotionMonitor(p.noise_k, p.impulse_k, p.noise_clip_k, p.noise_floor_aps)
+        self.level = Channel(p, coll_bias0)
+        self.change = Channel(p, coll_bias0) if p.residue_change_s > 0.0 else None
+        # (t, R, I_DM) of the tested samples of the last residue_change_s (D16)
+        self.history: deque[tuple[float, float, float]] = deque()
         self.reset_chain()
+
+    @property
+    def channels(self) -> tuple[Channel, ...]:
+        return (self.level,) if self.change is None else (self.level, self.change)
 
     def reset_chain(self) -> None:
         """Forget the signal history (start, gap, restart); the learned bias is kept."""
         self.monitor.reset()
-        self.estimator.reset()
-        # (t, |R|, steady) not yet seen by the m̂err block (D1)
-        self.delay: deque[tuple[float, float, bool]] = deque()
+        for channel in self.channels:
+            channel.reset_chain()
+        self.history.clear()
         self.frozen = False
         self.relearning = False
         self.freeze_first = -math.inf
@@ -203,7 +118,10 @@ class Detector:
     """The virtual collision sensor for ``n_joints`` joints (1–12)."""
 
     def __init__(self, n_joints: int, params: DetectorParams = DEFAULT) -> None:
-        if not isinstance(n_joints, int) or not 1 <= n_joints <= MAX_JOINTS:
+        if not isinstance(n_joints, int):
+            # the compiled build (vcs_edge/_build.py) checks the annotation and raises this too
+            raise TypeError(f"n_joints must be an integer, got {n_joints!r}")
+        if not 1 <= n_joints <= MAX_JOINTS:
             raise ValueError(f"n_joints must be an integer in 1..{MAX_JOINTS}, got {n_joints!r}")
         self.n_joints = n_joints
         self.params = params
@@ -211,7 +129,14 @@ class Detector:
         self._floor = floor
         self._joints = [_Joint(params, b) for b in bias0]
         self._omega = section_omega(params.filter_cutoff_hz, params.filter_order)
+        self._omega_r = (
+            self._omega
+            if params.change_cutoff_hz is None
+            else section_omega(params.change_cutoff_hz, params.filter_order)
+        )
+        self._gain_r = 0.0
         self._guard = params.bias_guard is BiasGuard.COMMITTED_IDENT
+        self._level_always = params.level_test is LevelTest.ALWAYS
         self._last_dt = -1.0
         self._gain = 0.0
         self._noise_w = 0.0
@@ -223,7 +148,7 @@ class Detector:
         self.bias_generation = 0
         self._learn_t0 = 0.0
         self._learn_markers = 0
-        self._pre_learning: tuple[JointSensitivity, ...] | None = None
+        self._pre_learning: DetectorState | None = None
         # counters
         self._samples = 0
         self._rejected = 0
@@ -262,9 +187,15 @@ class Detector:
         """The learned sensitivity. During a learning, the one applied before it started."""
         if self.sensitivity in (SensitivityState.INIT, SensitivityState.LEARNING):
             assert self._pre_learning is not None
-            return DetectorState(self._pre_learning, self.bias_generation, True)
+            return self._pre_learning
+        return self._snapshot()
+
+    def _snapshot(self) -> DetectorState:
         return DetectorState(
-            tuple(j.bias.snapshot() for j in self._joints), self.bias_generation, False
+            joints=tuple(j.level.bias.snapshot() for j in self._joints),
+            bias_generation=self.bias_generation,
+            learning_interrupted=False,
+            change=tuple(j.change.bias.snapshot() for j in self._joints if j.change is not None),
         )
 
     def restore_state(self, state: DetectorState) -> None:
@@ -272,8 +203,15 @@ class Detector:
             raise ValueError(
                 f"state has {len(state.joints)} joints, detector has {self.n_joints}"
             )
-        for joint, s in zip(self._joints, state.joints, strict=True):
-            joint.bias.restore(s)
+        if state.change and len(state.change) != self.n_joints:
+            raise ValueError(
+                f"state has {len(state.change)} change-test joints, detector has {self.n_joints}"
+            )
+        for j, joint in enumerate(self._joints):
+            joint.level.bias.restore(state.joints[j])
+            # A state without the change test's part (an older file) leaves it at Coll_bias0.
+            if joint.change is not None and state.change:
+                joint.change.bias.restore(state.change[j])
         self.bias_generation = state.bias_generation
         self.sensitivity = SensitivityState.IDLE
 
@@ -329,6 +267,10 @@ class Detector:
             bias_generation=self.bias_generation,
             warming_up=last.warming_up if last else True,
             rejected=True,
+            change=(math.nan,) * n if self.params.residue_change_s > 0.0 else (),
+            s_change=last.s_change if last else (),
+            change_bias=last.change_bias if last else (),
+            ratio=(0.0,) * n,
         )
 
     def _step(
@@ -367,6 +309,8 @@ class Detector:
                 joint.reset_chain()
                 joint.filt_i.reset(measured[j])
                 joint.filt_m.reset(model[j])
+                if joint.filt_r is not None:
+                    joint.filt_r.reset(measured[j] - model[j])
             self._warm_until = t + p.warmup_s
             dt = 0.0
             inv_dt = 0.0
@@ -375,6 +319,7 @@ class Detector:
             if dt != self._last_dt:
                 self._last_dt = dt
                 self._gain = section_gain(self._omega, dt)
+                self._gain_r = section_gain(self._omega_r, dt)
                 self._noise_w = 1.0 - math.exp(-dt / p.noise_tau_s)
                 self._inv_dt = 1.0 / dt
             inv_dt = self._inv_dt
@@ -384,6 +329,7 @@ class Detector:
         self._advance_sensitivity(t, adapt_request, cycle_start)
 
         gain = self._gain
+        gain_r = self._gain_r
         noise_w = self._noise_w
         steady_didm = p.steady_didm_aps
         steady_ddidm = p.steady_ddidm_aps2
@@ -398,6 +344,9 @@ class Detector:
         freeze_hold = p.freeze_hold_s
         freeze_max = p.freeze_max_s
         horizon = t - delay
+        change_s = p.residue_change_s
+        change_horizon = t - change_s
+        change_k = p.change_model_k
         learn_bias = not warming
         residues: list[float] = []
         motions: list[MotionState] = []
@@ -406,71 +355,117 @@ class Detector:
         s_idents: list[float] = []
         m_errs: list[float] = []
         biases: list[float] = []
+        ratios: list[float] = []
+        changes: list[float] = []
+        s_changes: list[float] = []
+        change_biases: list[float] = []
+        level_always = self._level_always
+        learning = self.sensitivity in _LEARNING
         for j in range(n):
             joint = joints[j]
             # 1. pre-processing and residue
             fi = joint.filt_i
             fm = joint.filt_m
+            fr = joint.filt_r
             if start:
                 i_f = fi.output
                 m_f = fm.output
+                r_c = fr.output if fr is not None else 0.0
             else:
                 i_f = fi.update(measured[j], gain)
                 m_f = fm.update(model[j], gain)
+                # the change test's residue on its own low-pass (D16); LPF(I) − LPF(I_DM) =
+                # LPF(I − I_DM), the filter being linear
+                r_c = fr.update(measured[j] - model[j], gain_r) if fr is not None else 0.0
             r = i_f - m_f if filtered else measured[j] - model[j]  # eq. 1
-            abs_r = r if r >= 0.0 else -r
+            if fr is None:
+                r_c = r
             # 2. motion FSM and its noise bounds
             d_i = fi.derivative(inv_dt)
             d_m = fm.derivative(inv_dt)
             state = joint.monitor.update(
                 d_i, d_m, fm.second_derivative(inv_dt), steady_didm, steady_ddidm, sync_ratio
             )
+            abs_r = r if r >= 0.0 else -r
+            change = joint.change
+            if change is not None:
+                # D16: the change of R since the last tested sample at least change_s ago
+                hist = joint.history
+                while len(hist) > 1 and hist[1][0] <= change_horizon:
+                    hist.popleft()
+                if hist:
+                    _, r_ref, m_ref = hist[0]
+                    dr = r_c - r_ref
+                    dm = m_f - m_ref
+                else:
+                    dr = dm = 0.0
+                if state is not MOVING or not hist:
+                    hist.append((t, r_c, m_f))
+                abs_dr = dr if dr >= 0.0 else -dr
             frozen = joint.frozen
             if not (frozen or start) and (
                 state is STEADY or (not steady_only and state is not IMPULSE)
             ):
                 joint.monitor.learn(d_i - d_m, noise_w, clip=not warming)
-            # 3. m̂err from the residue delayed by estimator_delay_s (D1)
-            dq = joint.delay
-            dq.append((t, abs_r, state is STEADY))
-            estimator = joint.estimator
-            while dq[0][0] <= horizon:
-                ts, d_abs, d_steady = dq.popleft()
-                if ts < joint.freeze_start or ts >= joint.freeze_end:
-                    estimator.ingest(ts, d_abs, d_steady)
-                if not dq:
-                    break
-            m_err = estimator.estimate
-            # 4. bias-estimation block and thresholds
-            bias = joint.bias
-            # eqs. 12–16; the parallel test is "defined as in (3)", so it too skips MOVING
-            s_ident = bias.update(
-                t, dt, abs_r, m_err, learn_bias and not frozen and state is not MOVING
-            )
-            b = bias.coll_bias
-            if guard and bias.learned and bias.committed > b:
-                b = bias.committed  # D6: S_coll never below the committed S_ident
-            if b < floor[j]:
-                b = floor[j]
+            # 3. m̂err from the residue delayed by estimator_delay_s (D1), the bias-estimation
+            # block (eqs. 12–16; its parallel test is "defined as in (3)", so it too skips
+            # MOVING) and the thresholds (eqs. 4 and 17)
+            freeze = (joint.freeze_start, joint.freeze_end)
+            steady = state is STEADY
+            learn = learn_bias and not frozen and state is not MOVING
+            tested = not warming and state is not MOVING  # §3.2: no test in MOVING
+            level = joint.level
+            m_err = level.m_err(t, abs_r, steady, horizon, freeze)
+            s_ident = level.bias.update(t, dt, abs_r, m_err, learn)
+            b = level.applied_bias(floor[j], guard)
+            if guard and learning:
+                # D6 during a learning: the level test stays above what the bias block is
+                # learning (S_coll > S_ident, §5), so the learning run does not stop itself
+                pending = level.bias.margin * level.bias.pending
+                if pending > b:
+                    b = pending
             s_coll = alpha * (m_err + b)  # eqs. 4 and 17
-            # 5. the collision test, skipped in MOVING (§3.2), and the freeze rule (D7)
-            trip = not warming and state is not MOVING and abs_r > s_coll  # eq. 3
-            if trip:
+            # 4. the collision tests (eq. 3): the level test (with level_test: learned only once
+            # a learned bias is set, D16) and the change test
+            level_on = tested and (level_always or level.bias.learned)
+            trip = level_on and abs_r > s_coll
+            ratio = _ratio(abs_r, s_coll) if level_on else 0.0
+            if change is not None:
+                # the change of the model's own current, a share of which is model error (D16)
+                m_err_c = change.m_err(t, abs_dr, steady, horizon, freeze) + change_k * (
+                    dm if dm >= 0.0 else -dm
+                )
+                change.bias.update(t, dt, abs_dr, m_err_c, learn)
+                b_c = change.applied_bias(floor[j], guard)
+                s_change = alpha * (m_err_c + b_c)
+                if tested:
+                    trip = trip or abs_dr > s_change
+                    ratio_c = _ratio(abs_dr, s_change)
+                    if ratio_c > ratio:
+                        ratio = ratio_c
+                changes.append(dr)
+                s_changes.append(s_change)
+                change_biases.append(b_c)
+            residues.append(r)
+            motions.append(state)
+            collision.append(trip)
+            ratios.append(ratio)
+            s_colls.append(s_coll)
+            s_idents.append(s_ident)
+            m_errs.append(m_err)
+            biases.append(b)
+        # 5. the freeze rule (D7)
+        for j in range(n):
+            joint = joints[j]
+            if collision[j]:
                 self._on_trip(joint, t, delay)
-            elif frozen and (
+            elif joint.frozen and (
                 t - joint.freeze_last >= freeze_hold or t - joint.freeze_first >= freeze_max
             ):
                 joint.frozen = False
                 joint.freeze_end = t
             elif joint.relearning and t - joint.freeze_last >= freeze_hold:
                 joint.relearning = False
-            residues.append(r)
-            motions.append(state)
-            collision.append(trip)
-            s_colls.append(s_coll)
-            s_idents.append(s_ident)
-            m_errs.append(m_err)
-            biases.append(b)
 
         decision = Decision(
             t,
@@ -484,6 +479,11 @@ class Detector:
             self.sensitivity,
             self.bias_generation,
             warming,
+            False,
+            tuple(changes),
+            tuple(s_changes),
+            tuple(change_biases),
+            tuple(ratios),
         )
         self._last = decision
         return decision
@@ -491,7 +491,8 @@ class Detector:
     def _on_trip(self, joint: _Joint, t: float, delay: float) -> None:
         """D7: a trip freezes the joint's learning, bounded by freeze_max_s per episode."""
         joint.freeze_last = t
-        joint.bias.rollback()  # the collision's ramp is not learned as Coll_ident
+        for channel in joint.channels:
+            channel.bias.rollback()  # the collision's ramp is not learned as Coll_ident
         p = self.params
         if joint.frozen or joint.relearning or p.freeze_max_s <= 0.0:
             if joint.frozen and t - joint.freeze_first >= p.freeze_max_s:
@@ -527,61 +528,20 @@ class Detector:
         new_state, services = advance(state, adapt_request, done)
         for service in services:
             if service is Service.INIT:
-                self._pre_learning = tuple(j.bias.snapshot() for j in self._joints)
+                self._pre_learning = replace(self._snapshot(), learning_interrupted=True)
                 self._learn_t0 = t
                 self._learn_markers = 1 if cycle_start else 0
                 for joint in self._joints:
-                    joint.bias.service_init()
+                    for channel in joint.channels:
+                        channel.bias.service_init()
             elif service is Service.SET:
                 for joint in self._joints:
-                    joint.bias.service_set()
+                    for channel in joint.channels:
+                        channel.bias.service_set()
                 self.bias_generation += 1
                 self._pre_learning = None
             else:
                 for joint in self._joints:
-                    joint.bias.service_adapt()
+                    for channel in joint.channels:
+                        channel.bias.service_adapt()
         self.sensitivity = new_state
-
-
-@dataclass(frozen=True, slots=True)
-class BatchResult:
-    """Per-sample outputs of :meth:`Detector.run_batch` as arrays (N rows, n joints)."""
-
-    t: np.ndarray[Any, Any]
-    collision: np.ndarray[Any, Any]
-    residue: np.ndarray[Any, Any]
-    s_coll: np.ndarray[Any, Any]
-    s_ident: np.ndarray[Any, Any]
-    m_err: np.ndarray[Any, Any]
-    coll_bias: np.ndarray[Any, Any]
-    motion: np.ndarray[Any, Any]
-    sensitivity: np.ndarray[Any, Any]
-    bias_generation: np.ndarray[Any, Any]
-    warming_up: np.ndarray[Any, Any]
-    rejected: np.ndarray[Any, Any]
-
-    @classmethod
-    def from_decisions(cls, decisions: Sequence[Decision], n_joints: int) -> BatchResult:
-        import numpy as np
-
-        def col(name: str, dtype: Any) -> np.ndarray[Any, Any]:
-            return np.array([getattr(d, name) for d in decisions], dtype=dtype).reshape(
-                len(decisions), n_joints
-            )
-
-        return cls(
-            t=np.array([d.t for d in decisions], dtype=float),
-            collision=col("collision", bool),
-            residue=col("residue", float),
-            s_coll=col("s_coll", float),
-            s_ident=col("s_ident", float),
-            m_err=col("m_err", float),
-            coll_bias=col("coll_bias", float),
-            motion=np.array(
-                [[m.value for m in d.motion] for d in decisions], dtype=np.int8
-            ).reshape(len(decisions), n_joints),
-            sensitivity=np.array([d.sensitivity.value for d in decisions], dtype=np.int8),
-            bias_generation=np.array([d.bias_generation for d in decisions], dtype=np.int64),
-            warming_up=np.array([d.warming_up for d in decisions], dtype=bool),
-            rejected=np.array([d.rejected for d in decisions], dtype=bool),
-        )

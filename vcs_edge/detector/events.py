@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from vcs_edge.detector.detector import Decision
+from vcs_edge.detector.values import Decision
 
 
 class EventMerger:

@@ -18,13 +18,23 @@ from vcs_edge.errors import ConfigError
 PerJoint = float | tuple[float, ...]
 
 
+class LevelTest(Enum):
+    """When the paper's test on R itself runs (docs/detector.md, D16)."""
+
+    ALWAYS = "always"
+    """From the start, with Coll_bias0 until a learned bias is set (the paper)."""
+    LEARNED = "learned"
+    """Once a set service has applied a learned bias; before that only the change test runs."""
+
+
 class BiasGuard(Enum):
     """How the applied Coll_bias relates to the learned Coll_ident (see docs/detector.md, D6)."""
 
     NONE = "none"
     """Eq. 14 as written: after a new Coll_ident the bias approaches it from below over τa."""
     COMMITTED_IDENT = "committed-ident"
-    """The applied bias never lies below the last committed Coll_ident (keeps S_coll > S_ident)."""
+    """The applied bias never lies below the last committed Coll_ident (keeps S_coll > S_ident);
+    during a learning, the level test's never below margin × the pending Coll_ident."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,6 +46,17 @@ class DetectorParams:
     """Number of first-order sections. ≥ 2 keeps derivative noise independent of the rate."""
     residue_filtered: bool = True
     """R = LPF(I) − LPF(I_DM) (True) or the raw I − I_DM (False). Eq. 1."""
+    change_cutoff_hz: float | None = 8.0
+    """The change test's own low-pass on I − I_DM, below the arm's vibration modes (D16); None:
+    the change of R from the filter above."""
+    residue_change_s: float = 0.075
+    """The change test compares the change of R over this long with its threshold (D16; 0: no
+    change test, the paper)."""
+    change_model_k: float = 0.15
+    """The change test's model error adds this share of I_DM's own change over the window (D16):
+    a model off by that much in inertia or payload changes R by that share of I_DM's change."""
+    level_test: LevelTest = LevelTest.ALWAYS
+    """When the test on R itself runs: always (the paper) or once a learned bias is set (D16)."""
 
     # --- noise bounds on dp_I − dp_IDM (§3.2.1, Fig. 8) ------------------------------------
     noise_tau_s: float = 2.0
@@ -79,6 +100,7 @@ class DetectorParams:
     alpha: float = 1.05
     """Eq. 17: S_coll = α·S (paper: slightly greater than one)."""
 
+
     # --- learning and adaptation (§4, eqs. 12–16) ------------------------------------------
     tau_a_s: float = 600.0
     """Eq. 14: time constant of the slow adaptation (paper: a rise time of minutes)."""
@@ -88,6 +110,9 @@ class DetectorParams:
     """If set, learning lasts this long instead of a number of cycles."""
     cycle_length_s: float | None = None
     """If set, a cycle is this long; otherwise cycles are counted on the cycle-start marker."""
+    ident_margin: float = 1.25
+    """The learned Coll_bias tends to this factor times Coll_ident (eqs. 14–15, D17; 1: the
+    paper): what one learning run saw, another program exceeds."""
     confirm_s: float = 0.5
     """A new Coll_ident becomes final after this long without a trip; a trip rolls it back."""
     bias_guard: BiasGuard = BiasGuard.COMMITTED_IDENT
@@ -154,12 +179,13 @@ class DetectorParams:
 
 def _coerce(key: str, current: Any, value: Any) -> Any:
     """Turn a YAML/JSON value into the type of the parameter it sets."""
-    if isinstance(current, BiasGuard):
+    if isinstance(current, (BiasGuard, LevelTest)):
+        kind = type(current)
         try:
-            return BiasGuard(value)
+            return kind(value)
         except ValueError:
             raise ConfigError(
-                f"expected one of {[g.value for g in BiasGuard]}, got {value!r}", key=key
+                f"expected one of {[g.value for g in kind]}, got {value!r}", key=key
             ) from None
     if isinstance(current, bool):
         if not isinstance(value, bool):
@@ -169,7 +195,7 @@ def _coerce(key: str, current: Any, value: Any) -> Any:
         if not all(_is_number(v) for v in value):
             raise ConfigError(f"expected a list of amperes, got {value!r}", key=key)
         return tuple(float(v) for v in value)
-    if key in ("learning_time_s", "cycle_length_s") and value is None:
+    if key in ("learning_time_s", "cycle_length_s", "change_cutoff_hz") and value is None:
         return None
     if key in ("filter_order", "learning_cycles"):
         if isinstance(value, bool) or not isinstance(value, int):
@@ -214,6 +240,8 @@ def _validate(p: DetectorParams) -> None:
         "steady_ddidm_aps2",
         "moving_sync_ratio",
         "estimator_delay_s",
+        "residue_change_s",
+        "change_model_k",
         "confirm_s",
         "freeze_hold_s",
         "freeze_max_s",
@@ -225,6 +253,8 @@ def _validate(p: DetectorParams) -> None:
         raise ConfigError(f"expected an integer 1..4, got {p.filter_order!r}", key="filter_order")
     if not 0.0 <= p.delta <= 1.0:
         raise ConfigError(f"expected a number in [0, 1], got {p.delta!r}", key="delta")
+    if not p.ident_margin >= 1.0:
+        raise ConfigError(f"expected a number ≥ 1, got {p.ident_margin!r}", key="ident_margin")
     if not p.alpha >= 1.0:
         raise ConfigError(f"expected a number ≥ 1, got {p.alpha!r}", key="alpha")
     if p.impulse_k <= p.noise_k:
@@ -235,10 +265,21 @@ def _validate(p: DetectorParams) -> None:
         raise ConfigError(
             f"expected an integer ≥ 1, got {p.learning_cycles!r}", key="learning_cycles"
         )
-    for name in ("learning_time_s", "cycle_length_s"):
+    for name in ("learning_time_s", "cycle_length_s", "change_cutoff_hz"):
         value = getattr(p, name)
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise ConfigError(f"expected a number > 0 or null, got {value!r}", key=name)
+    if not isinstance(p.level_test, LevelTest):
+        raise ConfigError(
+            f"expected one of {[g.value for g in LevelTest]}, got {p.level_test!r}",
+            key="level_test",
+        )
+    if p.residue_change_s == 0.0 and p.level_test is not LevelTest.ALWAYS:
+        raise ConfigError(
+            "without a change test (residue_change_s: 0) the level test must run always: "
+            "nothing would be tested before a learning",
+            key="level_test",
+        )
     if not isinstance(p.bias_guard, BiasGuard):
         raise ConfigError(
             f"expected one of {[g.value for g in BiasGuard]}, got {p.bias_guard!r}",
@@ -259,9 +300,12 @@ def _validate(p: DetectorParams) -> None:
 
 DEFAULT = DetectorParams()
 
-# The paper read literally: no estimator delay, eq. 7 never restarted, Fig. 8b's same-sign rule,
-# no bias floor, no confirmation window, no freeze after a trip, eq. 14 unguarded.
+# The paper read literally: R tested alone from the start, the learned bias applied as learned,
+# no estimator delay, eq. 7 never restarted, Fig. 8b's same-sign rule, no bias floor, no
+# confirmation window, no freeze after a trip, eq. 14 unguarded.
 PAPER_LITERAL = DetectorParams(
+    residue_change_s=0.0,
+    ident_margin=1.0,
     moving_sync_ratio=math.inf,
     estimator_delay_s=0.0,
     steady_window_s=math.inf,
@@ -273,7 +317,19 @@ PAPER_LITERAL = DetectorParams(
     preset="paper-literal",
 )
 
-PRESETS: dict[str, DetectorParams] = {"default": DEFAULT, "paper-literal": PAPER_LITERAL}
+# The paper's test on R alone with this project's other decisions (D1–D15): the default before the
+# change test and the learning margin (D16–D17), kept so that benchmarks show what they buy.
+LEVEL_ONLY = DetectorParams(
+    residue_change_s=0.0,
+    ident_margin=1.0,
+    preset="level-only",
+)
+
+PRESETS: dict[str, DetectorParams] = {
+    "default": DEFAULT,
+    "level-only": LEVEL_ONLY,
+    "paper-literal": PAPER_LITERAL,
+}
 
 
 def preset(name: str) -> DetectorParams:

@@ -62,7 +62,7 @@ class JointSensitivity:
     coll0: float
     """Coll0 of eqs. 14–16 (A)."""
     target: float
-    """The Coll_ident^(k) that eq. 14 tends to (A)."""
+    """What eq. 14 tends to: ident_margin × Coll_ident^(k) (A, D17)."""
     coll_ident: float
     """The last committed Coll_ident (A)."""
     t_adapt: float
@@ -82,6 +82,7 @@ class BiasEstimator:
         "committed",
         "confirm_s",
         "learned",
+        "margin",
         "pending",
         "t_adapt",
         "t_pending",
@@ -89,8 +90,11 @@ class BiasEstimator:
         "tau_a",
     )
 
-    def __init__(self, coll_bias0: float, tau_a_s: float, confirm_s: float) -> None:
+    def __init__(
+        self, coll_bias0: float, tau_a_s: float, confirm_s: float, margin: float = 1.0
+    ) -> None:
         self.coll_bias0 = coll_bias0
+        self.margin = margin  # D17: Coll_bias tends to margin·Coll_ident^(k)
         self.tau_a = tau_a_s
         self.confirm_s = confirm_s
         self.coll_bias = coll_bias0
@@ -118,9 +122,8 @@ class BiasEstimator:
         The committed value is applied; a rise still pending (the last ``confirm_s`` of the
         learning) commits later through eq. 16 like any other, or is rolled back by a trip.
         """
-        c0 = self.committed
-        self.committed = c0
-        self.coll0 = c0  # eq. 15
+        c0 = self.margin * self.committed
+        self.coll0 = c0  # eq. 15 (D17: with the margin)
         self.target = c0
         self.t_adapt = 0.0
         self.coll_bias = c0  # eq. 14 at t_adapt = 0
@@ -142,7 +145,7 @@ class BiasEstimator:
             if self.adapting:
                 self.coll0 = self.coll_bias  # eq. 16
                 self.t_adapt = 0.0
-                self.target = self.committed  # the new Coll_ident^(k) of eq. 14
+                self.target = self.margin * self.committed  # Coll_ident^(k) of eq. 14 (D17)
         if self.adapting:
             self.t_adapt += dt
             # eq. 14

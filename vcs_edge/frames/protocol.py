@@ -505,7 +505,7 @@ class CommandValidator:
         self._protocol = protocol
         self.max_delta = max_delta
         self.n_profiles = n_profiles
-        self.last_counter: int | None = None  # of the last frame that passed CRC and counter
+        self.last_counter: int | None = None  # of the last frame with a valid CRC, counter, code
         self.last_seen_counter = 0  # counter field of the last command frame that decoded
         self.last_result = CommandResult.NONE
         self.accepted = 0
@@ -550,13 +550,19 @@ class CommandValidator:
                     fid,
                     f"counter {counter} after {self.last_counter} (allowed +1..+{self.max_delta})",
                 )
-        self.last_counter = counter
         try:
             code = CommandCode(raw["Command"])
         except ValueError:
+            # Not a code a PLC of this protocol sends: most likely a stray frame (a faulty node,
+            # fuzz) whose CRC happens to hold. It must not use up the PLC's next counter, which
+            # would then be refused as REPLAYED (issue 15).
             raise FrameRejected(
                 RejectReason.UNKNOWN_COMMAND, fid, f"command code {raw['Command']}"
             ) from None
+        # A known code uses up its counter even if its argument is then refused: that is the
+        # PLC's own frame, and not advancing would lock it out (COUNTER_JUMP) after max_delta
+        # refusals in a row.
+        self.last_counter = counter
         argument = raw["Argument"]
         if code is CommandCode.PROFILE:
             if argument >= self.n_profiles:

@@ -27,10 +27,30 @@ from vcs_edge.errors import InputError
 from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
 from vcs_edge.pipeline import Pipeline, Step
 from vcs_edge.replay.candump import CandumpLogReader
+from vcs_edge.replay.report import Watch
 from vcs_edge.replay.state_file import load_state_file, save_state_file
-from vcs_edge.replay.tabular import ReplaySummary
+from vcs_edge.replay.tabular import CollisionEvent, ReplaySummary
 
 FORMATS = ("log", "asc", "blf", "trc", "csv")
+
+
+def _parse_errors() -> tuple[type[Exception], ...]:
+    """python-can's own parse errors of its readers (a garbage .blf is one)."""
+    try:
+        from can.io.blf import BLFParseError
+    except ImportError:  # pragma: no cover - another python-can layout
+        return ()
+    return (BLFParseError,)
+
+
+_OPEN_ERRORS: tuple[type[Exception], ...] = (OSError, ValueError, *_parse_errors())
+_READ_ERRORS: tuple[type[Exception], ...] = (
+    ValueError,
+    IndexError,
+    KeyError,
+    UnicodeDecodeError,
+    *_parse_errors(),
+)
 
 #: Read ``.log`` (candump -L) with :class:`~vcs_edge.replay.candump.CandumpLogReader`, whose
 #: messages equal python-can's; ``False`` uses :class:`can.CanutilsLogReader` itself.
@@ -41,10 +61,10 @@ FAST_CANDUMP = True
 class CanLogSummary(ReplaySummary):
     """The tabular replay's summary plus what only a CAN log has (frames, cycles, arming)."""
 
-    frames: int
-    rejected_frames: int
-    incomplete_cycles: int
-    unarmed_samples: int
+    frames: int = 0
+    rejected_frames: int = 0
+    incomplete_cycles: int = 0
+    unarmed_samples: int = 0
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -79,7 +99,7 @@ def _reader(path: Path, fmt: str | None) -> Any:
         return readers[fmt](str(path))
     except FileNotFoundError:
         raise InputError("file not found", path=str(path)) from None
-    except (OSError, ValueError) as exc:
+    except _OPEN_ERRORS as exc:
         raise InputError(f"cannot read as {fmt}: {exc}", path=str(path)) from None
 
 
@@ -123,7 +143,7 @@ def iter_can_log(
             step = pipe.feed(msg)
             if step is not None:
                 yield step
-    except (ValueError, IndexError, KeyError, UnicodeDecodeError) as exc:
+    except _READ_ERRORS as exc:
         raise InputError(f"malformed CAN log after {count} frames: {exc}", path=str(path)) from None
     finally:
         stop = getattr(reader, "stop", None)
@@ -140,74 +160,76 @@ def replay_can_log(
     rearm_s: float = 0.5,
     adapt_at: float | None = None,
     state_path: str | None = None,
-    emit: Callable[[dict[str, object]], None] | None = None,
-) -> int:
-    """Replay a CAN log: ``emit`` gets one JSON-ready dict per collision event
-    (``{"event": "collision", "t", "joints", "residue", "threshold"}``) and the summary last;
-    without ``emit`` a human summary is printed. Returns the exit code (0)."""
-    pipe = Pipeline(config.codec(), params or config.detector, config.pairing)
+    on_event: Callable[[CollisionEvent], None] | None = None,
+    on_decision: Callable[[Step], None] | None = None,
+) -> CanLogSummary:
+    """Replay a CAN log: ``on_event`` gets each collision event as it opens, ``on_decision``
+    every armed step. ``adapt_at``: the adaptation request goes with the first armed sample at
+    or after that time, as in a CSV replay. Ctrl-C ends the replay early: the summary is then
+    marked ``interrupted``."""
+    params = params or config.detector
+    pipe = Pipeline(config.codec(), params, config.pairing)
     load_state_file(state_path, pipe.detector)
+    if adapt_at is not None:
+        pipe.request_adapt_at(adapt_at)
     merger = EventMerger(rearm_s)
-    events: list[dict[str, object]] = []
+    watch = Watch(pipe.n_joints)
     samples = unarmed = collisions = 0
     t_first: float | None = None
     t_last = -math.inf
     rejected_before = pipe.detector.counters.rejected
-    pending_adapt = adapt_at is not None
-    for step in iter_can_log(path, config, params=params, fmt=fmt, pipeline=pipe):
-        d = step.decision
-        if d is None:
-            unarmed += 1
-            continue
-        samples += 1
-        t_last = d.t
-        if t_first is None:
-            t_first = d.t
-        if pending_adapt and adapt_at is not None and d.t >= adapt_at:
-            pipe.request_adapt()  # taken with the next armed sample
-            pending_adapt = False
-        if merger.feed(d):
-            collisions += 1
-            event: dict[str, object] = {
-                "event": "collision",
-                "t": d.t,
-                "joints": list(d.joints),
-                "residue": list(d.residue),
-                "threshold": list(d.s_coll),
-            }
-            if emit is not None:
-                emit(event)
-            else:
-                events.append(event)
+    interrupted = False
+    try:
+        for step in iter_can_log(path, config, params=params, fmt=fmt, pipeline=pipe):
+            d = step.decision
+            if d is None:
+                unarmed += 1
+                continue
+            samples += 1
+            watch.feed(d, step.sample.cycle_start)
+            if on_decision is not None:
+                on_decision(step)
+            t_last = d.t
+            if t_first is None:
+                t_first = d.t
+            if merger.feed(d):
+                collisions += 1
+                if on_event is not None:
+                    on_event(CollisionEvent(d.t, d.joints, d.residue, d.s_coll))
+    except KeyboardInterrupt:
+        interrupted = True
     stats = pipe.pairer.stats()
+    rejected = pipe.detector.counters.rejected - rejected_before
+    ref = config.spec.cycle_start
+    marker = None if ref is None else f"the signal {ref.message}.{ref.signal}"
     summary = CanLogSummary(
         samples=samples,
         duration_s=(t_last - t_first) if t_first is not None else 0.0,
         collisions=collisions,
-        rejected_samples=pipe.detector.counters.rejected - rejected_before,
+        rejected_samples=rejected,
         frames=pipe.frames,
         rejected_frames=pipe.rejected_total,
         incomplete_cycles=stats.incomplete + stats.missed,
         unarmed_samples=unarmed,
+        interrupted=interrupted,
+        learning=watch.learning(pipe.detector),
+        peaks=watch.peaks(),
+        warnings=tuple(
+            watch.findings(
+                pipe.detector,
+                samples=samples,
+                rejected_samples=rejected,
+                adapt_at=adapt_at,
+                marker_source=marker,
+                missing_marker="the config maps no cycle_start signal (signals.cycle_start)",
+                interrupted=interrupted,
+                frames=pipe.frames,
+                rejected_frames=pipe.rejected_total,
+                unarmed_samples=unarmed,
+            )
+        ),
     )
     if state_path:
         save_state_file(state_path, pipe.detector.export_state())
-    if emit is not None:
-        emit(summary.as_json())
-        return 0
-    print(
-        f"{path}: {summary.frames} frames ({summary.rejected_frames} rejected, "
-        f"{summary.incomplete_cycles} incomplete cycles), {samples} armed samples over "
-        f"{summary.duration_s:.3f} s, {summary.rejected_samples} rejected"
-    )
-    if not events:
-        print("no collision detected")
-    for e in events:
-        joints = ", ".join(str(j) for j in e["joints"])  # type: ignore[attr-defined]
-        print(f"  collision at t = {e['t']:.4f} s on joint(s) {joints}")
-    det = pipe.detector
-    print(
-        f"{collisions} collision event(s); sensitivity {det.sensitivity.name}, "
-        f"bias generation {det.bias_generation}"
-    )
-    return 0
+    return summary
+

@@ -25,6 +25,8 @@ def load_state_file(path: str | None, detector: Detector) -> None:
         if isinstance(doc, dict) and "state" in doc and "joints" not in doc:
             doc = doc["state"]  # a daemon profile file
         detector.restore_state(DetectorState.from_dict(doc))
+    except RecursionError:
+        raise InputError("not a valid state file: JSON nested too deep", path=path) from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InputError(f"not a valid state file: {exc}", path=path) from None
 

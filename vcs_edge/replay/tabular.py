@@ -17,12 +17,13 @@ import math
 import re
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from typing import NamedTuple, TextIO
 
 from vcs_edge.detector import Decision, Detector
 from vcs_edge.detector.events import EventMerger
 from vcs_edge.errors import InputError
+from vcs_edge.replay.report import Finding, LearningReport, Peak, Watch
 
 _MISSING = ("", "nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "-infinity")
 
@@ -80,6 +81,14 @@ class ReplaySummary:
     duration_s: float
     collisions: int
     rejected_samples: int
+    _: KW_ONLY
+    learning: LearningReport
+    """Sensitivity, bias generation, when the learning started and finished, per joint the
+    learned Coll_ident, the applied bias and which value decided it."""
+    peaks: tuple[Peak, ...]
+    """Per joint the peak |R|/S_coll over the tested samples, and when."""
+    interrupted: bool = False
+    warnings: tuple[Finding, ...] = ()
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -88,6 +97,10 @@ class ReplaySummary:
             "duration_s": self.duration_s,
             "collisions": self.collisions,
             "rejected_samples": self.rejected_samples,
+            "interrupted": self.interrupted,
+            "learning": self.learning.as_json(),
+            "peak_ratio": [p.as_json() for p in self.peaks],
+            "warnings": [w.as_json() for w in self.warnings],
         }
 
 
@@ -290,8 +303,10 @@ def replay_table(
     on_progress: Callable[[int], None] | None = None,
     on_decision: Callable[[Row, Decision], None] | None = None,
 ) -> ReplaySummary:
-    """Stream the rows through the detector; calls ``on_event`` as each event opens."""
+    """Stream the rows through the detector; calls ``on_event`` as each event opens. Ctrl-C
+    ends the replay early: the summary is then marked ``interrupted``."""
     merger = EventMerger(rearm_s)
+    watch = Watch(detector.n_joints)
     samples = 0
     rejected_before = detector.counters.rejected
     collisions = 0
@@ -299,42 +314,64 @@ def replay_table(
     t_last = -math.inf
     request_pending = adapt_at is not None
     step = detector.step_values
-    for row in rows:
-        t = row.t
-        if t <= t_last:
-            raise InputError(
-                f"time {t!r} does not increase (previous {t_last!r})",
-                path=path,
-                row=row.line,
-                column=layout.names[layout.time],
-            )
-        t_last = t
-        if t_first is None:
-            t_first = t
-        request = False
-        if request_pending and adapt_at is not None and t >= adapt_at:
-            request = True
-            request_pending = False
-        decision = step(t, row.measured, row.model, request, row.cycle_start)
-        samples += 1
-        if on_decision is not None:
-            on_decision(row, decision)
-        if merger.feed(decision):
-            collisions += 1
-            if on_event is not None:
-                on_event(
-                    CollisionEvent(
-                        t=t,
-                        joints=decision.joints,
-                        residue=decision.residue,
-                        threshold=decision.s_coll,
-                    )
+    feed = watch.feed
+    interrupted = False
+    try:
+        for row in rows:
+            t = row.t
+            if t <= t_last:
+                raise InputError(
+                    f"time {t!r} does not increase (previous {t_last!r})",
+                    path=path,
+                    row=row.line,
+                    column=layout.names[layout.time],
                 )
-        if on_progress is not None and samples % 20000 == 0:
-            on_progress(samples)
+            t_last = t
+            if t_first is None:
+                t_first = t
+            request = False
+            if request_pending and adapt_at is not None and t >= adapt_at:
+                request = True
+                request_pending = False
+            decision = step(t, row.measured, row.model, request, row.cycle_start)
+            feed(decision, row.cycle_start)
+            samples += 1
+            if on_decision is not None:
+                on_decision(row, decision)
+            if merger.feed(decision):
+                collisions += 1
+                if on_event is not None:
+                    on_event(
+                        CollisionEvent(
+                            t=t,
+                            joints=decision.joints,
+                            residue=decision.residue,
+                            threshold=decision.s_coll,
+                        )
+                    )
+            if on_progress is not None and samples % 20000 == 0:
+                on_progress(samples)
+    except KeyboardInterrupt:
+        interrupted = True
+    rejected = detector.counters.rejected - rejected_before
+    cycle = None if layout.cycle is None else f"column {layout.names[layout.cycle]!r}"
     return ReplaySummary(
         samples=samples,
         duration_s=(t_last - t_first) if t_first is not None else 0.0,
         collisions=collisions,
-        rejected_samples=detector.counters.rejected - rejected_before,
+        rejected_samples=rejected,
+        interrupted=interrupted,
+        learning=watch.learning(detector),
+        peaks=watch.peaks(),
+        warnings=tuple(
+            watch.findings(
+                detector,
+                samples=samples,
+                rejected_samples=rejected,
+                adapt_at=adapt_at,
+                marker_source=cycle,
+                missing_marker="the file has no cycle_start column (name it with --cycle-column)",
+                interrupted=interrupted,
+            )
+        ),
     )

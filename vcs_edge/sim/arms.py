@@ -6,12 +6,19 @@ the lighter variant with fully published dynamics, so that results are not tuned
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from vcs_edge.errors import ConfigError
-from vcs_edge.sim.dh import MODELS_DIR, NS12, PUMA560, ArmGeometry
-from vcs_edge.sim.params import DriveParams, JointFriction, Payload
+from vcs_edge.sim.dh import COBOT6, MODELS_DIR, NS12, PUMA560, ArmGeometry
+from vcs_edge.sim.params import (
+    CurrentSensing,
+    DriveParams,
+    FrictionModel,
+    JointFriction,
+    ModelError,
+    Payload,
+)
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,12 @@ class ArmSpec:
     max_joint_decel: tuple[float, ...]  # rad/s², braking capability (cat-1 ramp floor)
     layout: CellLayout
     description: str
+    # defaults of the controller's model and of the current sensing for this arm (a scenario
+    # override changes them as for any arm)
+    model_error: ModelError = field(default_factory=ModelError)
+    sensing: CurrentSensing = field(default_factory=CurrentSensing)
+    # rad, ± span of the random point-to-point targets around home (program random-ptp)
+    ptp_span: tuple[float, ...] = (1.0, 0.4, 0.5, 1.0, 0.8, 1.2)
 
     @property
     def xml_path(self) -> Path:
@@ -147,7 +160,68 @@ def _puma560() -> ArmSpec:
     )
 
 
-ARM_SPECS: dict[str, ArmSpec] = {spec.name: spec for spec in (_ns12(), _puma560())}
+COBOT6_KT = (0.09368, 0.09368, 0.09368, 0.09064, 0.09064, 0.09064)  # A per joint N·m
+
+
+def _cobot6() -> ArmSpec:
+    # Harmonic drives (ratio 100) with frameless servos; the current-to-torque figures are the
+    # Kt of the real logs' conversion (A per joint N·m), so 1 A moves the joint by ~10.7 N·m.
+    gear = 100.0
+    rotor = (6e-5, 6e-5, 6e-5, 1.5e-5, 1.5e-5, 1.5e-5)
+    limits = (25.0, 30.0, 20.0, 10.0, 10.0, 10.0)
+    drives = tuple(
+        DriveParams(gear, 1.0 / (kt * gear), lim, j)
+        for kt, lim, j in zip(COBOT6_KT, limits, rotor, strict=True)
+    )
+    # Joint-side friction the controller's model does not hold (calibrated to the logs with
+    # bench/sim_calibration.py): Coulomb and viscous of harmonic drives, a Stribeck breakaway,
+    # and a position ripple at twice the gear ratio (the wave generator's two contact zones).
+    cycles = 2.0 * gear
+    friction = (
+        JointFriction(8.0, 38.0, 2.4, 0.02, 0.4, cycles),
+        JointFriction(10.0, 36.0, 3.0, 0.02, 0.4, cycles),
+        JointFriction(9.0, 20.0, 2.7, 0.02, 0.4, cycles),
+        JointFriction(8.0, 8.0, 2.4, 0.02, 0.15, cycles),
+        JointFriction(8.0, 8.0, 2.4, 0.02, 0.15, cycles),
+        JointFriction(7.5, 9.0, 2.2, 0.02, 0.15, cycles),
+    )
+    return ArmSpec(
+        name="cobot6",
+        geometry=COBOT6,
+        drives=drives,
+        friction=friction,
+        payload=Payload(5.0, (0.0, 0.0, 0.06), (0.012, 0.012, 0.006)),
+        tool_length=0.15,
+        tool_radius=0.04,
+        home=(0.0, 0.26, -0.02, 0.0, 1.33, 0.0),  # TCP at (0.7, 0, 0.35) m, tool down
+        max_joint_decel=(6.0, 6.0, 6.0, 10.0, 10.0, 10.0),
+        layout=CellLayout(
+            line_height=0.35,
+            half_stroke=0.30,
+            nr_x=0.55,
+            eos_x=0.85,
+            vertical_top=0.50,
+            vertical_bottom=0.25,
+            box_size=(0.30, 0.30, 0.25),
+        ),
+        description=(
+            "Doosan-class 6-axis cobot, 10 kg payload, 1.3 m reach; residues calibrated to "
+            "real logs (friction the model misses)"
+        ),
+        # the real controller's model holds no friction at all (its current is flat at rest
+        # and zero on the tool axis); its inertial data are those of a catalogue arm
+        model_error=ModelError(
+            link_mass_pct=8.0,
+            link_inertia_pct=20.0,
+            friction=FrictionModel.NONE,
+            friction_error_pct=0.0,
+        ),
+        sensing=CurrentSensing(bandwidth_hz=300.0, noise_std=0.04, quantum=0.0001),
+        ptp_span=(1.2, 0.8, 0.9, 1.2, 0.9, 1.5),
+    )
+
+
+ARM_SPECS: dict[str, ArmSpec] = {spec.name: spec for spec in (_ns12(), _puma560(), _cobot6())}
 
 
 def arm_spec(name: str) -> ArmSpec:

@@ -373,7 +373,109 @@ Changes: link 3 Izz raised to satisfy the triangle inequality; link 1 given 1 g 
 """,
 )
 
-ARMS: dict[str, ArmGeometry] = {arm.name: arm for arm in (NS12, PUMA560)}
+
+def _cobot6_links() -> tuple[DHLink, ...]:
+    deg = math.radians
+    # Solid-cylinder estimates of a 33 kg arm with 10 kg payload: every link carries the
+    # housing of the next joint's motor and harmonic drive, so the masses sit near the joints.
+    axial1, trans1 = _cylinder_inertia(7.5, 0.08, 0.20)
+    axial2, trans2 = _cylinder_inertia(9.0, 0.07, 0.62)
+    axial4, trans4 = _cylinder_inertia(3.5, 0.055, 0.56)
+    axial6, trans6 = _cylinder_inertia(0.7, 0.045, 0.05)
+    return (
+        # turret with the shoulder drive: frame 1 at the shoulder, y_1 vertical
+        DHLink(
+            0.0,
+            -_HALF_PI,
+            0.1525,
+            0.0,
+            7.5,
+            (0.0, 0.05, 0.0),
+            (trans1, axial1, trans1),
+            0.085,
+            (deg(-360), deg(360)),
+        ),
+        # upper arm, 0.62 m along x_2; θ offset −90° makes q2 = 0 the upright arm
+        DHLink(
+            0.620,
+            0.0,
+            0.0,
+            -_HALF_PI,
+            9.0,
+            (-0.33, 0.0, 0.02),
+            (axial2, trans2, trans2),
+            0.075,
+            (deg(-360), deg(360)),
+        ),
+        # elbow housing with the elbow drive, no offset to the forearm axis
+        DHLink(
+            0.0,
+            -_HALF_PI,
+            0.0,
+            0.0,
+            4.0,
+            (0.0, 0.0, -0.03),
+            (0.02, 0.02, 0.02),
+            0.07,
+            (deg(-160), deg(160)),
+        ),
+        # forearm, 0.559 m along z_3 to the wrist centre (frame 4, y_4 along the forearm)
+        DHLink(
+            0.0,
+            _HALF_PI,
+            0.559,
+            0.0,
+            3.5,
+            (0.0, -0.30, 0.0),
+            (trans4, axial4, trans4),
+            0.06,
+            (deg(-360), deg(360)),
+        ),
+        # wrist bend housing
+        DHLink(
+            0.0,
+            -_HALF_PI,
+            0.0,
+            0.0,
+            2.0,
+            (0.0, 0.0, 0.03),
+            (0.004, 0.004, 0.004),
+            0.055,
+            (deg(-360), deg(360)),
+        ),
+        # flange
+        DHLink(
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.7,
+            (0.0, 0.0, 0.09),
+            (trans6, trans6, axial6),
+            0.045,
+            (deg(-360), deg(360)),
+        ),
+    )
+
+
+COBOT6 = ArmGeometry(
+    name="cobot6",
+    links=_cobot6_links(),
+    base_height=0.0,
+    base_radius=0.10,
+    flange_offset=0.121,
+    source="""
+Class: Doosan M1013-class collaborative arm: 6 axes, 10 kg payload, 1.3 m reach, ~33 kg.
+Kinematics: in-line shoulder, elbow and spherical wrist sized to the published envelope of that
+  class (shoulder 0.1525 m up, upper arm 0.62 m, forearm 0.559 m, flange 0.121 m); the lateral
+  joint offsets of the real arm are left out. Not Doosan's drawing figures.
+Inertias: ESTIMATES (solid cylinders of estimated masses, 26.7 kg of moving links), chosen so
+  that the shoulder's gravity current spans the range of the real logs this preset is
+  calibrated to (bench/sim_calibration.py).
+""",
+)
+
+ARMS: dict[str, ArmGeometry] = {arm.name: arm for arm in (NS12, PUMA560, COBOT6)}
 
 
 def write_models(directory: Path = MODELS_DIR) -> list[Path]:

@@ -26,6 +26,12 @@ class Profile(Enum):
 
     TRAPEZOID = "trapezoid"  # constant-acceleration ramps and a constant-velocity cruise
     QUINTIC = "quintic"  # rest-to-rest fifth-order polynomial, no cruise
+    # jerk-limited: sin² acceleration pulses over the first and last SMOOTH_RAMP of the move
+    # and a constant-velocity cruise between (acceleration and jerk continuous, jerk bounded)
+    SMOOTH = "smooth"
+
+
+SMOOTH_RAMP = 0.36  # fraction of a SMOOTH move in each of its acceleration and deceleration
 
 
 class Pacing(Enum):
@@ -57,12 +63,20 @@ class DriveParams:
 
 @dataclass(frozen=True)
 class JointFriction:
-    """Friction of one joint, joint side: τ_f = (F_c + F_s·e^{-(v/v_s)²})·sgn(v) + F_v·v."""
+    """Friction of one joint, joint side: τ_f = (F_c + F_s·e^{-(v/v_s)²})·sgn(v) + F_v·v.
+
+    ``ripple`` makes the dry part position-dependent, as the meshing of a harmonic drive does:
+    it is multiplied by ``1 + ripple·sin(ripple_cycles·q)``, ``ripple_cycles`` periods per joint
+    turn (twice the gear ratio for a wave generator's two contact zones), so the ripple's
+    frequency rises with speed (≈ 10 Hz at 0.3 rad/s for 200 periods per turn).
+    """
 
     coulomb: float  # N·m
     viscous: float  # N·m·s/rad
     stribeck: float = 0.0  # N·m of breakaway above Coulomb (0 = no Stribeck effect)
     stribeck_velocity: float = 0.02  # rad/s, width of the Stribeck dip
+    ripple: float = 0.0  # fraction of the dry friction (0 = none)
+    ripple_cycles: float = 0.0  # ripple periods per joint turn
 
     def scaled(self, factor: float) -> JointFriction:
         return JointFriction(
@@ -70,6 +84,8 @@ class JointFriction:
             self.viscous * factor,
             self.stribeck * factor,
             self.stribeck_velocity,
+            self.ripple,
+            self.ripple_cycles,
         )
 
 

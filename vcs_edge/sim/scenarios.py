@@ -24,7 +24,6 @@ from vcs_edge.sim.collision import (
     parse_position,
 )
 from vcs_edge.sim.params import (
-    CurrentSensing,
     FrictionModel,
     ModelError,
     Profile,
@@ -41,12 +40,18 @@ DWELL = 0.3  # s, at each end of a stroke
 STROKE = 1.2  # s, one linear stroke
 PLACE_STROKE = 0.5  # s, the short vertical approach of pick-and-place
 TRANSFER = 1.2  # s, pick-and-place joint-space transfer
+PTP_MOVES = 5  # random targets of random-ptp, then back to the start
+PTP_MOVE = (4.0, 6.0)  # s, range of a random move's duration
+PTP_DWELL = (1.5, 3.0)  # s, range of the standstill before each move
+PTP_GRID = 0.02  # s: segment times are whole multiples (whole periods at 50…1000 Hz)
+PTP_CYCLE = 42.0  # s, the whole random-ptp program (the random times are scaled to it)
 
 
 class Motion(Enum):
     LEFT_RIGHT = "left-right"  # linear, along y in a plane parallel to the floor
     TOP_BOTTOM = "top-bottom"  # linear, down a vertical line
     PICK_AND_PLACE = "pick-and-place"
+    RANDOM_PTP = "random-ptp"  # random point-to-point joint moves, no repeating cycle
 
 
 class Fixture(Enum):
@@ -140,6 +145,14 @@ SCENARIOS: dict[str, Scenario] = {
             paper="Remark 1: totally wrong declaration (an alarm is the expected outcome)",
         ),
         Scenario(
+            name="random-ptp",
+            description="collision-free random point-to-point joint moves (commissioning run)",
+            motion=Motion.RANDOM_PTP,
+            fixture=Fixture.NONE,
+            cycles=1,
+            paper="(beyond the paper) real cobot logs: random motion, no repeating cycle",
+        ),
+        Scenario(
             name="force-ramp",
             description="left-right with a force ramp on the TCP from mid-stroke of cycle 4",
             motion=Motion.LEFT_RIGHT,
@@ -170,7 +183,49 @@ def _line_x(arm: ArmSpec, position: Position) -> float:
     return arm.layout.nr_x if position is Position.NR else arm.layout.eos_x
 
 
-def program_for(arm: ArmSpec, motion: Motion, position: Position, profile: Profile) -> Program:
+_NO_FIXTURE = (Motion.PICK_AND_PLACE, Motion.RANDOM_PTP)  # programs with no obstacle placement
+
+
+def random_ptp_program(
+    arm: ArmSpec, seed: int, profile: Profile = Profile.SMOOTH, moves: int = PTP_MOVES
+) -> Program:
+    """Random joint-space point-to-point moves of all joints from home, and back to home.
+
+    Each move goes to home + U(−1, 1)·``arm.ptp_span`` (inside the joint ranges), all joints in
+    sync, with the time law ``profile`` (by default the jerk-limited ``smooth`` law: sin²
+    acceleration pulses over the first and last 36 % of the move and a cruise between, the
+    shape of the real cobot's moves), a random duration and a random dwell before it,
+    like a commissioning run of random motions. The program ends where it started, so it can
+    also repeat; its times are scaled so that it lasts :data:`PTP_CYCLE` s whatever the seed.
+    """
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    home = np.asarray(arm.home, dtype=float)
+    span = np.asarray(arm.ptp_span, dtype=float)
+    lo = np.array([link.q_range[0] for link in arm.geometry.links]) + 0.05
+    hi = np.array([link.q_range[1] for link in arm.geometry.links]) - 0.05
+
+    targets, times = [], []
+    for k in range(moves + 1):
+        step = rng.uniform(-1.0, 1.0, span.size) * span
+        targets.append(home if k == moves else np.clip(home + step, lo, hi))
+        times += [float(rng.uniform(*PTP_DWELL)), float(rng.uniform(*PTP_MOVE))]
+    scale = PTP_CYCLE / sum(times)
+    grid = [round(x * scale / PTP_GRID) * PTP_GRID for x in times]
+    grid[-2] += PTP_CYCLE - sum(grid)  # the last dwell takes the rounding
+    segments: list[Dwell | JointMove] = []
+    for k, target in enumerate(targets):
+        segments.append(Dwell(grid[2 * k]))
+        segments.append(JointMove(tuple(target.tolist()), grid[2 * k + 1], profile))
+    return Program(name=f"random-ptp-{seed}", start=tuple(home.tolist()), segments=tuple(segments))
+
+
+def program_for(
+    arm: ArmSpec, motion: Motion, position: Position, profile: Profile, program_seed: int = 0
+) -> Program:
+    if motion is Motion.RANDOM_PTP:
+        return random_ptp_program(arm, program_seed, profile)
     lay = arm.layout
     x = _line_x(arm, position)
     if motion is Motion.LEFT_RIGHT:
@@ -332,7 +387,8 @@ Parser = Callable[[str, Any], Any]
 # key -> (help text, parser). The CLI takes each as --set KEY=VALUE; the common ones also have
 # their own flags.
 OVERRIDES: dict[str, tuple[str, Parser]] = {
-    "arm": ("arm model: ns12 (default) or puma560", _as_str),
+    "arm": ("arm model: ns12 (default), puma560 or cobot6", _as_str),
+    "program_seed": ("seed of the random-ptp program's targets and times (default 0)", _as_int),
     "material": ("obstacle material: rigid, cardboard, polystyrene, foam", _as_material),
     "position": ("obstacle and line position: NR or EOS", _as_position),
     "collision": ("false: no obstacle nor force ramp (collision-free run)", _as_bool),
@@ -360,7 +416,10 @@ OVERRIDES: dict[str, tuple[str, Parser]] = {
         "true friction × the arm's nominal (the model errs on top)",
         _as_float,
     ),
-    "profile": ("linear-move time law: trapezoid or quintic", _as_profile),
+    "profile": (
+        "move time law: trapezoid, quintic or smooth (default trapezoid; random-ptp: smooth)",
+        _as_profile,
+    ),
     "stop_category": ("stop category: 0 or 1", _as_int),
     "ignore_stop": ("true: record stop requests but keep moving", _as_bool),
     "physics_hz": ("physics integration rate, Hz (default 1000)", _as_float),
@@ -383,8 +442,11 @@ def build_config(
     arm = arm_spec(values.get("arm", "ns12"))
     position = values.get("position", sc.position)
     material = values.get("material", sc.material)
-    profile = values.get("profile", Profile.TRAPEZOID)
-    program = program_for(arm, sc.motion, position, profile)
+    # the paper's programs run trapezoids (COMAU linear moves); random-ptp mirrors the real
+    # cobot's jerk-limited joint moves
+    default_profile = Profile.SMOOTH if sc.motion is Motion.RANDOM_PTP else Profile.TRAPEZOID
+    profile = values.get("profile", default_profile)
+    program = program_for(arm, sc.motion, position, profile, values.get("program_seed", 0))
     cycle = program.cycle_time
 
     fixture = sc.fixture
@@ -392,12 +454,12 @@ def build_config(
         fixture = Fixture.FORCE_RAMP
     if values.get("force_ramp") is False and fixture is Fixture.FORCE_RAMP:
         fixture = Fixture.BOX
-    if "material" in values and fixture is Fixture.NONE and sc.motion is not Motion.PICK_AND_PLACE:
+    if "material" in values and fixture is Fixture.NONE and sc.motion not in _NO_FIXTURE:
         fixture = Fixture.BOX
     if values.get("collision") is False:
         fixture = Fixture.NONE
-    if fixture is not Fixture.NONE and sc.motion is Motion.PICK_AND_PLACE:
-        raise ConfigError("pick-and-place has no collision fixture", key="collision")
+    if fixture is not Fixture.NONE and sc.motion in _NO_FIXTURE:
+        raise ConfigError(f"{sc.motion.value} has no collision fixture", key="collision")
     collision_cycle = values.get("collision_cycle", sc.collision_cycle)
     if collision_cycle < 0:
         raise ConfigError("must be ≥ 0", key="collision_cycle")
@@ -416,7 +478,7 @@ def build_config(
         direction = (0.0, 1.0, 0.0) if sc.motion is Motion.LEFT_RIGHT else (0.0, 0.0, 1.0)
         ramp = ForceRamp(collision_cycle * cycle + _contact_time_in_cycle(), rate, peak, direction)
 
-    error = ModelError()
+    error = arm.model_error
     if values.get("perfect_model"):
         error = ModelError.perfect()
     error = dataclasses.replace(
@@ -438,7 +500,7 @@ def build_config(
         raise ConfigError("must be ≥ 0", key="plant_friction_scale")
     if thermal.time_constant <= 0:
         raise ConfigError("must be positive", key="drift_time_constant")
-    sensing = CurrentSensing()
+    sensing = arm.sensing
     sensing = dataclasses.replace(
         sensing,
         noise_std=values.get("noise_std", sensing.noise_std),
@@ -482,6 +544,8 @@ def default_duration(name: str) -> float:
     sc = scenario(name)
     if sc.motion is Motion.PICK_AND_PLACE:
         cycle = 4 * PLACE_STROKE + 2 * DWELL + 2 * TRANSFER
+    elif sc.motion is Motion.RANDOM_PTP:
+        cycle = PTP_CYCLE
     else:
         cycle = 2 * DWELL + 2 * STROKE
     return sc.cycles * cycle

@@ -174,6 +174,9 @@ class Simulation:
         self._fs_cold = np.array([f.stribeck for f in friction]) * float(config.effects.stribeck)
         self._vs = np.array([f.stribeck_velocity for f in friction])
         self._stribeck = bool(np.any(self._fs_cold > 0.0))
+        self._ripple_l = [f.ripple for f in friction]
+        self._ripple_cycles_l = [f.ripple_cycles for f in friction]
+        self._ripple = any(r > 0.0 for r in self._ripple_l)
         err = config.model_error
         if err.friction is FrictionModel.NONE:
             self._fc_model = np.zeros(n)
@@ -322,8 +325,9 @@ class Simulation:
 
     @property
     def t(self) -> float:
-        """Time of the next sample."""
-        return self._k * self._period
+        """Time of the next sample, on the µs grid: a CAN log of the run (candump keeps µs) then
+        carries exactly the simulated times, so its replay decides as the run did."""
+        return round(self._k * self._period, 6)
 
     @property
     def state(self) -> MotionState:
@@ -363,7 +367,7 @@ class Simulation:
     def step(self) -> SimSample:
         n = self._n
         k = self._k
-        t = k * self._period
+        t = round(k * self._period, 6)  # the µs grid of a CAN log's stamps (sample_time)
 
         if self._stop_request is not None and self._stop_t is None:
             self._apply_stop(t)
@@ -443,18 +447,26 @@ class Simulation:
         mj = self._mj
         model, data = self._plant.model, self._plant.data
         ramp = self.config.force_ramp
-        stribeck = self._stribeck and self._state is not MotionState.BRAKED
+        # the dry friction is set per substep when it depends on the speed or the position
+        dynamic = (self._stribeck or self._ripple) and self._state is not MotionState.BRAKED
         sense = self._obstacle_in
         force = 0.0
         peak = 0.0  # the cycle's largest force: a short impact between samples still counts
         for s in range(self._substeps):
             t_sub = t + s * self._dt
-            if stribeck:
+            if dynamic:
                 v = self._qvel.tolist()
                 fc, fs, inv_vs = self._fc_l, self._fs_l, self._inv_vs
-                self._frictionloss[:] = [
+                loss = [
                     fc[j] + fs[j] * math.exp(-((v[j] * inv_vs[j]) ** 2)) for j in range(self._n)
                 ]
+                if self._ripple:
+                    q = self._qpos.tolist()
+                    rip, cyc = self._ripple_l, self._ripple_cycles_l
+                    loss = [
+                        loss[j] * (1.0 + rip[j] * math.sin(cyc[j] * q[j])) for j in range(self._n)
+                    ]
+                self._frictionloss[:] = loss
             if ramp is not None:
                 self._apply_ramp(ramp, t_sub)
             mj.mj_step(model, data)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from vcs_edge.errors import ConfigError, VcsEdgeError
-from vcs_edge.sim.params import Profile
+from vcs_edge.sim.params import SMOOTH_RAMP, Profile
 
 _MAX_JOINT_SPEED = 6.0  # rad/s: any faster reference step is an IK branch change
 # Tool pointing down, tool x along base x: a half turn about x.
@@ -38,6 +38,8 @@ def profile(kind: Profile, duration: float, tau: np.ndarray) -> tuple[np.ndarray
         sd = 30.0 * u**2 * (1.0 - u) ** 2 / duration
         sdd = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / duration**2
         return s, sd, sdd
+    if kind is Profile.SMOOTH:
+        return _smooth(SMOOTH_RAMP, duration, u)
     ramp = 0.25  # acceleration and deceleration phases: a quarter of the move each
     v = 1.0 / (1.0 - ramp)  # cruise velocity (normalised): the area of the trapezoid is 1
     a = v / ramp
@@ -51,6 +53,32 @@ def profile(kind: Profile, duration: float, tau: np.ndarray) -> tuple[np.ndarray
     sd = np.where(u < ramp, a * u, np.where(u <= 1.0 - ramp, v, a * (1.0 - u))) / duration
     sdd = np.where(u < ramp, a, np.where(u <= 1.0 - ramp, 0.0, -a)) / duration**2
     sdd = np.where((tau < 0.0) | (tau > duration), 0.0, sdd)
+    return s, sd, sdd
+
+
+def _smooth(ramp: float, duration: float, u: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The jerk-limited cruise law: s̈ = A·sin²(π·u/ramp) over the first ``ramp`` of the move,
+    a cruise at v = 1/(1 − ramp), and the mirror image at the end (u = τ/duration ∈ [0, 1]).
+
+    Acceleration and jerk are continuous and zero at rest; the peak jerk is 2π·A/ramp.
+    """
+    v = 1.0 / (1.0 - ramp)
+    peak = 2.0 * v / ramp  # A: the pulse's mean is half its peak, so A·ramp/2 = v
+    w = 2.0 * math.pi / ramp
+
+    def rise(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x = np.clip(x, 0.0, ramp)
+        s = peak * (x * x / 4.0 + (np.cos(w * x) - 1.0) / (2.0 * w * w))
+        sd = peak * (x / 2.0 - np.sin(w * x) / (2.0 * w))
+        sdd = peak * np.sin(0.5 * w * x) ** 2
+        return s, sd, sdd
+
+    s0, sd0, sdd0 = rise(u)
+    s1, sd1, sdd1 = rise(1.0 - u)
+    accel, decel = u < ramp, u > 1.0 - ramp
+    s = np.where(accel, s0, np.where(decel, 1.0 - s1, 0.5 * v * ramp + v * (u - ramp)))
+    sd = np.where(accel, sd0, np.where(decel, sd1, v)) / duration
+    sdd = np.where(accel, sdd0, np.where(decel, -sdd1, 0.0)) / duration**2
     return s, sd, sdd
 
 

@@ -13,14 +13,19 @@ import numpy as np
 
 from vcs_edge.detector import Decision, Detector, DetectorParams, Sample
 from vcs_edge.detector.model_error import ModelErrorEstimator
+from vcs_edge.detector.params import LevelTest
 
 # Parameters under which the residue and m̂err are hand-computable through the Detector:
 # R = I − I_DM unfiltered (eq. 1 as written), m̂err sees R without delay (paper, D1 off),
 # no warm-up, eq. 7 never restarted, a sample interval of 1/8 s is not a gap, and Coll_bias0 is
-# high enough that nothing trips (a trip would freeze the estimators, D7).
+# high enough that nothing trips (a trip would freeze the estimators, D7). The test runs on R
+# itself from the start, with no change test and no learning margin (the paper's, D16–D17).
 HAND = DetectorParams(
     coll_bias0_a=10.0,
     residue_filtered=False,
+    residue_change_s=0.0,
+    level_test=LevelTest.ALWAYS,
+    ident_margin=1.0,
     estimator_delay_s=0.0,
     warmup_s=0.0,
     steady_window_s=math.inf,

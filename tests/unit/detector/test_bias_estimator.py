@@ -267,7 +267,7 @@ def adaptation_run(params, bumps: dict[float, float], t_end: float = 6.5):
     pending_before = []
     decisions = []
     for k in range(n):
-        pending_before.append(det._joints[0].bias.pending)
+        pending_before.append(det._joints[0].level.bias.pending)
         decisions += feed(det, [t[k]], [[r[k]]], [[0.0]], [req[k]])
     return det, t, r, decisions, pending_before
 
@@ -291,7 +291,7 @@ def test_eq12_to_16_through_the_detector() -> None:
     for i, d in enumerate(dec):
         assert d.s_ident[0] == pytest.approx(d.m_err[0] + pending_before[i], rel=1e-12)
         if abs(d.residue[0]) > d.s_ident[0]:
-            after = pending_before[i + 1] if i + 1 < len(dec) else det._joints[0].bias.pending
+            after = pending_before[i + 1] if i + 1 < len(dec) else det._joints[0].level.bias.pending
             assert after == pytest.approx(abs(d.residue[0]) - d.m_err[0], rel=1e-12)
     assert dec[k[0.5]].m_err[0] == pytest.approx(8.75 / 34)
     assert dec[k[2.0]].m_err[0] == pytest.approx(82 / 130)
@@ -307,7 +307,7 @@ def test_eq12_to_16_through_the_detector() -> None:
     # eq. 14 from Coll0 = C0 towards C1, t_adapt reset at the commit
     for t_check in (2.25, 2.5, 3.25, 4.25, 6.25):
         assert_eq14(dec[k[t_check]].coll_bias[0], C1, C0, t_check - 2.25, 1 / FS)
-    assert det._joints[0].bias.committed == pytest.approx(C1)
+    assert det._joints[0].level.bias.committed == pytest.approx(C1)
 
 
 def test_committed_ident_guard_applies_the_new_coll_ident_at_once() -> None:
@@ -319,7 +319,7 @@ def test_committed_ident_guard_applies_the_new_coll_ident_at_once() -> None:
     assert dec[k[2.0]].coll_bias[0] == pytest.approx(C0)
     for t_check in (2.25, 3.25, 6.25):
         assert dec[k[t_check]].coll_bias[0] == pytest.approx(C1)
-    assert_eq14(det._joints[0].bias.coll_bias, C1, C0, t[-1] - 2.25, 1 / FS)
+    assert_eq14(det._joints[0].level.bias.coll_bias, C1, C0, t[-1] - 2.25, 1 / FS)
 
 
 def test_trip_within_confirm_window_rolls_back_through_the_detector() -> None:
@@ -328,7 +328,7 @@ def test_trip_within_confirm_window_rolls_back_through_the_detector() -> None:
     k = {tk: i for i, tk in enumerate(t)}
     assert dec[k[2.125]].collision == (True,)
     assert sum(d.any_collision for d in dec) == 1
-    assert det._joints[0].bias.committed == pytest.approx(C0)
+    assert det._joints[0].level.bias.committed == pytest.approx(C0)
     assert all(d.coll_bias[0] == pytest.approx(C0) for d in dec[k[1.0] :])
 
 

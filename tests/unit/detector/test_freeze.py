@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from tests.unit.detector.helpers import erlang_inverse
-from vcs_edge.detector import DEFAULT, Detector, DetectorParams
+from vcs_edge.detector import LEVEL_ONLY, Detector, DetectorParams
 from vcs_edge.detector.filters import section_omega
 
+# The freeze of the level test (the paper's statistic R); the change test shares the freeze.
+DEFAULT = LEVEL_ONLY
 FS = 500.0
 BASE = 0.2
 
@@ -40,7 +42,7 @@ def test_collision_is_not_learned_by_merr_nor_coll_ident() -> None:
     assert np.max(np.abs(with_c.m_err[after, 0] - twin.m_err[after, 0])) < 0.01
     assert with_c.m_err[after, 0].max() < BASE + 0.01
     # Coll_ident (the bias block) does not learn it either
-    b_c, b_t = det_c._joints[0].bias, det_t._joints[0].bias
+    b_c, b_t = det_c._joints[0].level.bias, det_t._joints[0].level.bias
     assert b_c.pending == pytest.approx(b_t.pending, abs=0.01)
     assert b_c.committed == pytest.approx(b_t.committed, abs=0.01)
     # noise statistic: not inflated by the episode
@@ -54,7 +56,7 @@ def test_without_the_freeze_the_collision_is_learned() -> None:
     p = DEFAULT.with_overrides(freeze_hold_s=0.0, freeze_max_s=0.0)
     det, res = run(p, contact(t, 2.0), t)
     assert res.m_err[t >= 2.5, 0].max() > 0.5
-    assert det._joints[0].bias.committed > 0.5
+    assert det._joints[0].level.bias.committed > 0.5
 
 
 def test_second_collision_is_still_detected() -> None:

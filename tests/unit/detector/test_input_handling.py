@@ -106,7 +106,7 @@ def learned_detector() -> tuple[Detector, float]:
 def test_gap_restarts_the_chain_and_keeps_what_is_learned() -> None:
     det, t_last = learned_detector()
     learned = det.export_state()
-    assert all(j.bias.pending == j.bias.committed for j in det._joints)
+    assert all(j.level.bias.pending == j.level.bias.committed for j in det._joints)
     t_gap = t_last + 0.25  # > max_gap_s = 0.1
     n = 400
     t = t_gap + np.arange(n) / FS
@@ -140,7 +140,7 @@ def test_warm_up_runs_no_test_and_the_bias_block_does_not_learn() -> None:
     dec = feed(det, t[t < 0.5], big[t < 0.5, None], np.zeros((int((t < 0.5).sum()), 1)),
                [k == 0 for k in range(len(t))])
     assert all(d.warming_up and not d.any_collision for d in dec)
-    assert det._joints[0].bias.pending == 0.0  # init at t = 0, nothing learned since
+    assert det._joints[0].level.bias.pending == 0.0  # init at t = 0, nothing learned since
     assert dec[-1].m_err[0] > 1.0  # the estimator settles during the warm-up
     dec = feed(det, t[t >= 0.5], big[t >= 0.5, None], np.zeros((int((t >= 0.5).sum()), 1)))
     assert not dec[0].warming_up

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from tests.unit.detector.helpers import feed
-from vcs_edge.detector import Detector, DetectorParams, MotionState
+from vcs_edge.detector import LEVEL_ONLY, Detector, DetectorParams, MotionState
 from vcs_edge.detector.motion import MotionMonitor, classify
 
 S = MotionState
@@ -191,7 +191,7 @@ def test_detector_reports_impulse_on_a_spike_of_i() -> None:
 def test_detector_skips_the_test_in_moving_only() -> None:
     """A 5 A residue during a synchronous ramp is not tested; once I_DM holds (STEADY) it is.
     (m̂err is kept at 0 by a long estimator delay, so S_coll = α·Coll_bias0 = 1.05 A.)"""
-    p = DetectorParams(estimator_delay_s=5.0, residue_filtered=False)
+    p = LEVEL_ONLY.with_overrides(estimator_delay_s=5.0, residue_filtered=False)
     fs = 500.0
     idm = lambda t: np.where(t < 1.5, 10.0 * t, 15.0)  # noqa: E731
     i = lambda t: idm(t) + 5.0  # noqa: E731

@@ -9,11 +9,13 @@ import pytest
 
 from vcs_edge.detector import (
     DEFAULT,
+    LEVEL_ONLY,
     PAPER_LITERAL,
     PRESETS,
     BiasGuard,
     Detector,
     DetectorParams,
+    LevelTest,
     preset,
 )
 from vcs_edge.errors import ConfigError
@@ -88,9 +90,11 @@ def test_per_joint_values_must_match_the_joint_count() -> None:
 
 
 def test_detector_joint_count_limits() -> None:
-    for n in (0, 13, 2.0):
+    for n in (0, 13):
         with pytest.raises(ValueError):
-            Detector(n)  # type: ignore[arg-type]
+            Detector(n)
+    with pytest.raises(TypeError):
+        Detector(2.0)  # type: ignore[arg-type]
     assert Detector(12).n_joints == 12
 
 
@@ -176,12 +180,27 @@ def test_paper_literal_preset() -> None:
     assert p.confirm_s == 0.0  # eq. 13 applied at once (no D5)
     assert p.freeze_hold_s == 0.0 and p.freeze_max_s == 0.0  # no D7
     assert p.bias_guard is BiasGuard.NONE  # eq. 14 as written (no D6)
+    assert p.residue_change_s == 0.0 and p.level_test is LevelTest.ALWAYS  # R alone (no D16)
+    assert p.ident_margin == 1.0  # eq. 15 as written (no D17)
     assert p.preset == "paper-literal"
     changed = {k for k, v in p.as_dict().items() if DEFAULT.as_dict()[k] != v}
     assert changed == {
         "moving_sync_ratio", "estimator_delay_s", "steady_window_s", "coll_bias_floor_a",
         "confirm_s", "freeze_hold_s", "freeze_max_s", "bias_guard", "preset",
+        "residue_change_s", "ident_margin",
     }, "everything else as the default"
+
+
+def test_level_only_preset_is_the_default_without_d16_d17() -> None:
+    changed = {k for k, v in LEVEL_ONLY.as_dict().items() if DEFAULT.as_dict()[k] != v}
+    assert changed == {"residue_change_s", "ident_margin", "preset"}
+    assert LEVEL_ONLY.residue_change_s == 0.0 and LEVEL_ONLY.level_test is LevelTest.ALWAYS
+
+
+def test_no_change_test_needs_the_level_test_from_the_start() -> None:
+    with pytest.raises(ConfigError) as e:
+        DetectorParams(residue_change_s=0.0, level_test=LevelTest.LEARNED)
+    assert e.value.key == "level_test"
 
 
 def test_paper_values_in_the_default() -> None:
@@ -194,7 +213,8 @@ def test_paper_values_in_the_default() -> None:
 
 def test_preset_lookup() -> None:
     assert preset("default") is DEFAULT and preset("paper-literal") is PAPER_LITERAL
-    assert set(PRESETS) == {"default", "paper-literal"}
+    assert preset("level-only") is LEVEL_ONLY
+    assert set(PRESETS) == {"default", "level-only", "paper-literal"}
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
     # the preset name is a label, not part of the parameter set's identity

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from tests.unit.detector.helpers import erlang_inverse
 from vcs_edge.detector import (
     DEFAULT,
+    LEVEL_ONLY,
     PAPER_LITERAL,
     BiasGuard,
     Detector,
@@ -118,7 +119,7 @@ def test_committed_ident_guard_invariant(data, n_joints, alpha, floor, confirm) 
     """
     t = data.draw(timeline())
     measured, model = data.draw(currents(t, n_joints))
-    p = DEFAULT.with_overrides(
+    p = LEVEL_ONLY.with_overrides(
         alpha=alpha, coll_bias_floor_a=floor, confirm_s=confirm, learning_time_s=0.02,
         warmup_s=data.draw(st.sampled_from([0.0, 0.05])),
         tau_a_s=data.draw(st.floats(0.05, 100.0)), max_gap_s=1.0,
@@ -128,15 +129,15 @@ def test_committed_ident_guard_invariant(data, n_joints, alpha, floor, confirm) 
     seen_set = False
     committed_at_set: list[float] | None = None
     for k in range(len(t)):
-        quiet = [j.bias.pending == j.bias.committed for j in det._joints]
+        quiet = [j.level.bias.pending == j.level.bias.committed for j in det._joints]
         d = det.step(Sample(float(t[k]), measured[k].tolist(), model[k].tolist(), k == 0))
         if d.bias_generation == 0:
             continue
         seen_set = True
         if committed_at_set is None:
-            committed_at_set = [j.bias.committed for j in det._joints]
+            committed_at_set = [j.level.bias.committed for j in det._joints]
         for j, joint in enumerate(det._joints):
-            b = joint.bias
+            b = joint.level.bias
             applied = max(b.coll_bias, b.committed, floor)
             assert d.coll_bias[j] == applied
             assert d.s_coll[j] == alpha * (d.m_err[j] + applied)
@@ -146,7 +147,7 @@ def test_committed_ident_guard_invariant(data, n_joints, alpha, floor, confirm) 
                 assert d.s_coll[j] >= d.s_ident[j] * (1 - 1e-12)
     assume(seen_set)
     assert committed_at_set is not None
-    if any(j.bias.committed > c for j, c in zip(det._joints, committed_at_set, strict=True)):
+    if any(j.level.bias.committed > c for j, c in zip(det._joints, committed_at_set, strict=True)):
         event("a new Coll_ident was committed after the set")
 
 
@@ -197,7 +198,7 @@ def test_residue_step_trips_within_the_derived_bound(n_joints, rate, jitter, k, 
 
     The bound holds if it is shorter than estimator_delay_s, which the parameters ensure.
     """
-    p = DEFAULT.with_overrides(filter_order=order, filter_cutoff_hz=cutoff)
+    p = LEVEL_ONLY.with_overrides(filter_order=order, filter_cutoff_hz=cutoff)
     rng = np.random.default_rng(seed)
     dt_nom = 1.0 / rate
     n_pre = int(0.56 / dt_nom)  # past the 0.5 s warm-up

@@ -78,7 +78,7 @@ def test_full_cycle_by_learning_time() -> None:
     assert s[42] == ADAPT
     assert s[43:] == [IDLE] * (100 - 43)
     assert [d.bias_generation for d in dec[41:44]] == [0, 1, 1]
-    assert det._joints[0].bias.adapting and det._joints[0].bias.learned
+    assert det._joints[0].level.bias.adapting and det._joints[0].level.bias.learned
 
 
 def test_learning_end_by_cycle_length() -> None:

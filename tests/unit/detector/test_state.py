@@ -13,6 +13,7 @@ from vcs_edge.detector import (
     Detector,
     DetectorState,
     JointSensitivity,
+    LevelTest,
     SensitivityState,
 )
 
@@ -149,3 +150,24 @@ def test_restore_rejects_a_state_for_another_number_of_joints() -> None:
     state = Detector(2, P).export_state()
     with pytest.raises(ValueError, match="joints"):
         Detector(3, HAND).restore_state(state)
+
+
+def test_the_change_test_s_learning_round_trips_and_an_older_file_leaves_it_at_bias0() -> None:
+    """With the change test (D16) the state holds a second bias block per joint, ``change``;
+    a state file without it (written before D16) restores the level test only."""
+    p = P.with_overrides(residue_change_s=0.1, level_test=LevelTest.LEARNED)
+    det = Detector(2, p)
+    drive(det, 0.0, 3.5, {0.5: (0.75, 1.2), 2.0: (2.0, 2.6)}, request_at=0.0)
+    state = det.export_state()
+    assert len(state.change) == 2 and all(j.learned for j in state.change)
+    doc = json.loads(json.dumps(state.as_dict()))
+    assert DetectorState.from_dict(doc) == state
+    fresh = Detector(2, p)
+    fresh.restore_state(DetectorState.from_dict(doc))
+    assert fresh.export_state() == state
+    del doc["change"]
+    old = Detector(2, p)
+    old.restore_state(DetectorState.from_dict(doc))
+    assert old.export_state().joints == state.joints
+    assert [j.learned for j in old.export_state().change] == [False, False]
+    assert [j.coll_bias for j in old.export_state().change] == [1.0, 2.0]  # Coll_bias0
