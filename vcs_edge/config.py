@@ -29,6 +29,7 @@ from typing import Any
 import yaml
 from cantools.database.can import Database
 
+from vcs_edge.command_auth import load_key
 from vcs_edge.detector import DEFAULT, PRESETS, DetectorParams
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames import (
@@ -41,6 +42,7 @@ from vcs_edge.frames import (
     default_spec,
     load_database,
 )
+from vcs_edge.frames.secoc import MAC_SIGNAL
 from vcs_edge.frames.spec import DEFAULT_MAX_JOINTS, MAX_JOINTS
 
 CONFIG_FORMAT = 1
@@ -99,6 +101,8 @@ class ProtocolConfig:
     counters_rate_hz: float = 1.0
     command_max_delta: int = 3
     n_profiles: int = 8
+    command_key_file: Path | None = None
+    """``protocol.command.auth_key_file``: authenticate command frames (frames/secoc.py)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +111,10 @@ class SupervisionConfig:
     input_loss_reaction: Reaction = Reaction.STOP
     bus_fault_reaction: Reaction = Reaction.STOP
     internal_fault_reaction: Reaction = Reaction.STOP
+    foreign_tx_fault: int = 3
+    """Conflicting current frames (a second transmitter on our IDs) within one second that
+    make FAULT_FOREIGN_TX (0: counted and logged only)."""
+    foreign_tx_reaction: Reaction = Reaction.STOP
     mute_max_s: float = 60.0
     mute_budget_s: float = 60.0
     """Muted seconds allowed in any window of ``mute_window_s`` (UNMUTE + MUTE cannot renew
@@ -536,7 +544,7 @@ def load_config(path: str | Path) -> RobotConfig:
     signals = top.section("signals")
     spec = _signals(signals, robot.n_joints)
     pairing = _pairing(top.section("pairing"))
-    protocol = _protocol(top.section("protocol"))
+    protocol = _protocol(top.section("protocol"), base)
     detector = _detector(top.section("detector"), robot.n_joints)
     supervision = _supervision(top.section("supervision"))
     state = _state(top.section("state"), base, robot.name)
@@ -686,7 +694,15 @@ def _signals(s: _Section, n_joints: int) -> CodecSpec:
 
 
 def _pairing(s: _Section) -> PairingConfig:
-    s.expect("window_s", "max_open", "max_age_s", "resync_gap_s", "fault_after", "max_jump")
+    s.expect(
+        "window_s",
+        "max_open",
+        "max_age_s",
+        "resync_gap_s",
+        "fault_after",
+        "max_jump",
+        "disarm_after",
+    )
     d = PairingConfig()
     cfg = PairingConfig(
         window_s=s.number("window_s", d.window_s),
@@ -695,18 +711,19 @@ def _pairing(s: _Section) -> PairingConfig:
         resync_gap_s=s.number("resync_gap_s", d.resync_gap_s),
         fault_after=s.integer("fault_after", d.fault_after, lo=1),
         max_jump=s.integer("max_jump", d.max_jump, lo=1),
+        disarm_after=s.integer("disarm_after", d.disarm_after, lo=1),
     )
     s.done()
     return cfg
 
 
-def _protocol(s: _Section) -> ProtocolConfig:
+def _protocol(s: _Section, base: Path) -> ProtocolConfig:
     s.expect("stop", "status", "counters", "command", "profiles")
     d = ProtocolConfig()
     stop = s.section("stop").expect("message", "repeats", "interval_s")
     status = s.section("status").expect("message", "rate_hz")
     counters = s.section("counters").expect("message", "rate_hz")
-    command = s.section("command").expect("message", "max_counter_delta")
+    command = s.section("command").expect("message", "max_counter_delta", "auth_key_file")
     names = ProtocolNames(
         stop=stop.string("message", d.names.stop),
         command=command.string("message", d.names.command),
@@ -721,7 +738,17 @@ def _protocol(s: _Section) -> ProtocolConfig:
         counters_rate_hz=counters.number("rate_hz", d.counters_rate_hz),
         command_max_delta=command.integer("max_counter_delta", d.command_max_delta, lo=1, hi=7),
         n_profiles=s.integer("profiles", d.n_profiles, lo=1, hi=16),
+        command_key_file=(
+            _directory(command, "auth_key_file", base, Path)
+            if command.has("auth_key_file")
+            else None
+        ),
     )
+    if cfg.command_key_file is not None:
+        try:
+            load_key(cfg.command_key_file, key="protocol.command.auth_key_file")
+        except ConfigError as exc:
+            raise command.error(exc.message, "auth_key_file") from None
     for sec in (stop, status, counters, command):
         sec.done()
     if cfg.status_rate_hz > 1000:
@@ -768,6 +795,8 @@ def _supervision(s: _Section) -> SupervisionConfig:
         "input_loss_reaction",
         "bus_fault_reaction",
         "internal_fault_reaction",
+        "foreign_tx_fault",
+        "foreign_tx_reaction",
         "mute_max_s",
         "mute_budget_s",
         "mute_window_s",
@@ -784,6 +813,8 @@ def _supervision(s: _Section) -> SupervisionConfig:
         internal_fault_reaction=s.choice(
             "internal_fault_reaction", Reaction, d.internal_fault_reaction
         ),
+        foreign_tx_fault=s.integer("foreign_tx_fault", d.foreign_tx_fault, lo=0),
+        foreign_tx_reaction=s.choice("foreign_tx_reaction", Reaction, d.foreign_tx_reaction),
         mute_max_s=s.number("mute_max_s", d.mute_max_s),
         mute_budget_s=s.number("mute_budget_s", d.mute_budget_s),
         mute_window_s=s.number("mute_window_s", d.mute_window_s),
@@ -881,6 +912,13 @@ def _check_against_dbc(
         frames_ = ("stop", "status", "counters", "command")
         key = f"protocol.{which}.message" if which in frames_ else "protocol"
         raise ConfigError(exc.message, path=top.file, line=top.marks.line(key), key=key) from None
+    if protocol.command_key_file is not None and not frames.command_has_mac:
+        raise top.error(
+            f"message {protocol.names.command} has no {MAC_SIGNAL} signal (a whole number of "
+            "bytes, 4..8, little endian): authenticated commands need one, e.g. "
+            "VCS_CommandAuth of the default DBC",
+            "protocol.command.message",
+        )
     if protocol.n_profiles > frames.max_profiles:
         raise top.error(
             f"expected at most {frames.max_profiles} profiles (ActiveProfile width)",

@@ -4,9 +4,17 @@ Pure logic, no I/O and no clock (times come from the frame timestamps). The daem
 state machine, the stop frame and the timers around it (:mod:`vcs_edge.daemon`); the CAN-log
 replay (:mod:`vcs_edge.replay.canlog`) feeds recorded frames through the same object.
 
+Time: the detector runs on :class:`~vcs_edge.frames.timebase.TimeBase`'s placed time (equal to
+the frame stamps until a stamp steps, freezes or bunches), never on a wall-clock stamp that can
+step; :attr:`Step.t` holds it. What is reported to a user (events, logs) stays the frame stamp.
+
 Arming: the controller's ``armed`` signal says whether the drives are on. Unarmed samples are
 not given to the detector (drives off is not a work cycle: it must not be learned), and each
-arming restarts the detector's signal chain so that the warm-up of Remark 2 follows it.
+arming restarts the detector's signal chain so that the warm-up of Remark 2 follows it. An
+armed robot counts as disarmed after ``pairing.disarm_after`` unarmed cycles in a row; until
+then its unarmed samples are skipped but it stays armed (:attr:`Step.armed`), so a stray
+Armed = 0 cycle costs a sample, not a warm-up. A disarm accepted while the detector saw a
+joint move (its last motion state not STEADY) is counted in :attr:`Pipeline.disarms_moving`.
 """
 
 from __future__ import annotations
@@ -16,20 +24,25 @@ from dataclasses import dataclass
 
 import can
 
-from vcs_edge.detector import Decision, Detector, DetectorParams
+from vcs_edge.detector import Decision, Detector, DetectorParams, MotionState
 from vcs_edge.detector.events import EventMerger
 from vcs_edge.frames import Codec, FrameRejected, Pairer, PairingConfig, RejectReason, Sample
+from vcs_edge.frames.timebase import TimeBase
 
 
 @dataclass(slots=True)
 class Step:
     """One completed control cycle: the paired ``sample`` and the detector's ``decision``
-    (``None`` while the robot is not armed). ``armed_edge``: this sample is the first armed one
-    after start, a disarm or an input loss (the detector was restarted). Read-only by
-    convention (not ``frozen``: one per control cycle)."""
+    (``None`` while the robot is not armed, or for an unarmed sample of an armed robot whose
+    disarm is not confirmed yet). ``t``: the sample's placed time (the detector's time;
+    ``sample.t`` is the frame stamp). ``armed``: the robot counts as armed. ``armed_edge``:
+    this sample is the first armed one after start, a disarm or an input loss (the detector
+    was restarted). Read-only by convention (not ``frozen``: one per control cycle)."""
 
     sample: Sample
     decision: Decision | None
+    t: float
+    armed: bool
     armed_edge: bool = False
 
 
@@ -64,6 +77,14 @@ class Pipeline:
         self.armed = False
         self._adapt_pending = False
         self._adapt_at: float | None = None
+        self.timebase = TimeBase()
+        self._disarm_after = self.pairer.config.disarm_after
+        self._unarmed_run = 0
+        self._last_motion: tuple[MotionState, ...] = ()
+        self.disarms_moving = 0
+        """Disarms accepted while the detector last saw a joint move (reported, not a fault)."""
+        self._counted = codec.layout.counter_modulus is not None
+        self._resyncs = 0  # the pairer's resync count at the last sample
 
     @classmethod
     def from_config(cls, config: object) -> Pipeline:
@@ -90,11 +111,14 @@ class Pipeline:
     def input_lost(self) -> None:
         """Forget open cycles and arming after an input loss."""
         self.pairer.flush()
+        self._resyncs = -1  # the pairer forgot its counter history: cycles unknown
         if self.pairer.last_reject is not self._pairer_reject:
             self._count_pairer_rejects()
         self.armed = False
 
-    def feed(self, msg: can.Message) -> Step | None:
+    def feed(self, msg: can.Message, rx: float | None = None) -> Step | None:
+        """``rx``: the receive time on CLOCK_MONOTONIC (the daemon's; ``None`` in a replay),
+        which the time base checks a stamp interval across a pairer resync against."""
         self.frames += 1
         try:
             part = self.codec.decode(msg)
@@ -109,7 +133,7 @@ class Pipeline:
             self._count_pairer_rejects()
         if sample is None:
             return None
-        return self.step(sample)
+        return self.step(sample, rx)
 
     def _count_pairer_rejects(self) -> None:
         pairer = self.pairer
@@ -122,11 +146,24 @@ class Pipeline:
             self.rejected_total += n
             self.last_reject = pairer.last_reject
 
-    def step(self, sample: Sample) -> Step:
+    def step(self, sample: Sample, rx: float | None = None) -> Step:
         """Run one paired sample (also used by replays that pair elsewhere)."""
+        cycles: int | None = None
+        resyncs = self.pairer.resyncs
+        if self._counted and resyncs == self._resyncs:
+            cycles = sample.gap + 1  # the pairer counted them: no resync since the last sample
+        self._resyncs = resyncs
+        t = self.timebase.place(sample.t, cycles, rx)
         if not sample.armed:
+            if self.armed:
+                self._unarmed_run += 1
+                if self._unarmed_run < self._disarm_after:
+                    return Step(sample, None, t, True)  # not confirmed: still armed
+                if any(m is not MotionState.STEADY for m in self._last_motion):
+                    self.disarms_moving += 1
             self.armed = False
-            return Step(sample, None, False)
+            return Step(sample, None, t, False)
+        self._unarmed_run = 0
         edge = not self.armed
         if edge:
             self.detector.restart()
@@ -137,9 +174,10 @@ class Pipeline:
             adapt = True
             self._adapt_at = None
         decision = self.detector.step_values(
-            sample.t, sample.measured, sample.feedforward, adapt, sample.cycle_start
+            t, sample.measured, sample.feedforward, adapt, sample.cycle_start
         )
-        return Step(sample, decision, edge)
+        self._last_motion = decision.motion
+        return Step(sample, decision, t, True, edge)
 
 
 __all__ = ["EventMerger", "Pipeline", "Step"]  # EventMerger: the one merge rule (detector.events)

@@ -109,15 +109,63 @@ def test_missing_frame_drops_the_cycle() -> None:
     assert pairer.consecutive_incomplete == 0
 
 
-def test_duplicate_frame_is_counted_and_first_copy_wins() -> None:
+def test_a_repeated_frame_is_a_duplicate_and_the_cycle_is_kept() -> None:
     pairer = Pairer(codec().layout)
-    first = parts_of(2)[1]
-    impostor = dataclasses.replace(first, measured=(9.0, 9.0))
-    parts = [*parts_of(2)[:2], impostor, *parts_of(2)[2:]]
+    parts = [*parts_of(2)[:2], parts_of(2)[1], *parts_of(2)[2:]]
     samples = run(pairer, parts)
     assert len(samples) == 1
     assert_is_cycle(samples[0], 2)
-    assert pairer.stats().duplicate == 1
+    assert pairer.stats().duplicate == 1 and pairer.conflicts == 0
+
+
+@pytest.mark.parametrize("first", ["impostor", "genuine"])
+def test_a_different_second_frame_is_a_conflict_and_drops_the_cycle(first) -> None:
+    """A second transmitter on an ID: two different frames for one slot and cycle. Nobody
+    can tell which is genuine, whichever came first: the cycle is dropped (incomplete), the
+    conflict counted per CAN ID; the next cycle pairs as usual."""
+    layout = codec().layout
+    pairer = Pairer(layout)
+    genuine = parts_of(2)[1]
+    impostor = dataclasses.replace(genuine, measured=(9.0, 9.0))
+    pair = [impostor, genuine] if first == "impostor" else [genuine, impostor]
+    parts = [*stream(range(2)), parts_of(2)[0], *pair, *parts_of(2)[2:], *parts_of(3)]
+    samples = run(pairer, parts)
+    assert [s.counter for s in samples] == [0, 1, 3]
+    assert samples[2].gap == 1
+    assert pairer.conflicts == 1
+    assert pairer.conflicts_by_id == {layout.slots[1].frame_id: 1}
+    assert pairer.stats().incomplete == 1
+    assert "VCS_MeasCurrent2" in pairer.last_conflict
+
+
+def test_an_armed_zero_frame_sent_before_the_genuine_one_does_not_disarm() -> None:
+    """The spoof of issue 15: Armed = 0 on the feedforward frame, just before the genuine."""
+    spec = codec().spec
+    pairer = Pairer(codec().layout)
+    slot = next(s.index for s in codec().layout.slots if s.has_armed)
+    k = 4  # armed (k % 3 != 0)
+    genuine = parts_of(k)[slot]
+    spoof = dataclasses.replace(genuine, armed=False)
+    frames = list(parts_of(k))
+    frames.insert(slot, spoof)
+    samples = run(pairer, [*stream(range(k)), *frames])
+    assert [s.counter for s in samples] == list(range(k))  # cycle k dropped, not unarmed
+    assert pairer.conflicts == 1 and spec.armed is not None
+
+
+def test_a_different_frame_after_its_cycle_was_used_is_a_conflict() -> None:
+    """The impostor's frame completed the cycle (the sample left with it); the genuine one
+    arrives late: counted as a conflict (the daemon acts on the count)."""
+    pairer = Pairer(codec().layout)
+    last = parts_of(2)[-1]
+    impostor = dataclasses.replace(last, feedforward=(1.0, 1.0))
+    samples = run(pairer, [*stream(range(2)), *parts_of(2)[:-1], impostor, last, *parts_of(3)])
+    assert [s.counter for s in samples] == [0, 1, 2, 3]
+    assert pairer.conflicts == 1 and pairer.stats().late == 1
+    # a late repeat of the frame used is no conflict
+    pairer2 = Pairer(codec().layout)
+    run(pairer2, [*stream(range(3)), parts_of(2)[-1], *parts_of(3)])
+    assert pairer2.conflicts == 0
 
 
 def test_late_frame_of_an_emitted_cycle_is_ignored() -> None:
@@ -629,7 +677,10 @@ def test_one_frame_cycle_jump() -> None:
 def test_one_frame_with_any_counter_on_any_slot_anywhere_costs_at_most_one_cycle(
     overtake: bool,
 ) -> None:
-    """Exhaustive over counter (0..63), slot and position, across the counter wrap."""
+    """Exhaustive over counter (0..63), slot and position, across the counter wrap. At most
+    two cycles: a stray frame that contradicts a genuine one drops that cycle (a conflict,
+    nobody can tell which is genuine), and as the very first frame it also sets the counter
+    reference one cycle late, or at a cycle boundary with overtaking it also closes one."""
     cycles = range(61, 67)
     base = list(stream(cycles))
     if overtake:
@@ -647,7 +698,7 @@ def test_one_frame_with_any_counter_on_any_slot_anywhere_costs_at_most_one_cycle
                     n += pairer.push(p) is not None
                     worst_run = max(worst_run, pairer.consecutive_incomplete)
                 worst_loss = max(worst_loss, len(cycles) - n)
-    assert worst_loss <= 1 and worst_run <= 1
+    assert worst_loss <= 2 and worst_run <= 1
 
 
 @settings(max_examples=300, deadline=None)  # shared 2-core CI machine: no per-example deadline
@@ -662,8 +713,9 @@ def test_one_injected_frame_costs_at_most_one_cycle_and_never_a_fault(
     payload: bytes, slot: int, start: int, where: int, overtake: bool
 ) -> None:
     """Any single frame (random payload on a current-frame ID, anywhere in the stream, the
-    stream in order or with cycles overtaking each other) costs at most one sample, and the
-    run of incomplete cycles never reaches 2 (so no fault for any fault_after >= 2)."""
+    stream in order or with cycles overtaking each other) costs at most two samples, the run
+    of incomplete cycles never reaches 2 (so no fault for any fault_after >= 2), and a sample
+    it polluted never goes unnoticed (a conflict is counted)."""
     cycles = range(start, start + 12)
     base = list(stream(cycles))
     if overtake:
@@ -681,7 +733,7 @@ def test_one_injected_frame_costs_at_most_one_cycle_and_never_a_fault(
             samples.append(s)
         assert not pairer.fault
         assert pairer.consecutive_incomplete <= 1
-    assert len(samples) >= len(cycles) - 1
+    assert len(samples) >= len(cycles) - 2
     cycle_of = {k % 64: k for k in cycles}
     order = [cycle_of[s.counter] for s in samples if s.counter is not None]
     assert order == sorted(set(order))  # in cycle order, each at most once
@@ -689,6 +741,7 @@ def test_one_injected_frame_costs_at_most_one_cycle_and_never_a_fault(
     polluted = [s for s, k in zip(samples, order, strict=True) if s.measured != truth_of(k)]
     assert len(polluted) <= 1
     assert all(s.counter == part.counter for s in polluted)
+    assert not polluted or pairer.conflicts == 1
 
 
 def truth_of(k: int) -> tuple[float, ...]:

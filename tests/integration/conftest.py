@@ -75,6 +75,9 @@ class Rig:
         self.protocol = config.protocol_frames()
         self.daemon = Daemon(config, self.dbus.send, worker=IoWorker(threaded=False))
         self.now = 0.0
+        # The controller PC's stamp of a frame sent at rig time ``now`` (a clock fault: change
+        # it; the daemon's own clock stays ``now``).
+        self.stamp: Any = lambda now: now
         self.k = 0
         self.cmd_counter = 0
         self.daemon.start(self.now)
@@ -105,7 +108,7 @@ class Rig:
         self.now += dt
         self.k += 1
         for msg in self.codec.encode_cycle(
-            meas, ffs, counter=self.k, armed=armed, cycle_start=cycle_start, t=self.now
+            meas, ffs, counter=self.k, armed=armed, cycle_start=cycle_start, t=self.stamp(self.now)
         ):
             self.plc.send(msg)
         self.pump()

@@ -15,13 +15,18 @@ from vcs_edge.replay.canlog import iter_can_log, replay_can_log
 from .conftest import write_config
 
 
-def _record(path: Path, config, *, writer: type, collide_at: float = 1.5) -> None:
+def _record(
+    path: Path, config, *, writer: type, collide_at: float = 1.5, step_at: float | None = None
+) -> None:
+    """2.5 s at 1 kHz; ``step_at``: the recording PC's clock steps back 10 s there."""
     codec = config.codec()
     protocol = config.protocol_frames()
     w = writer(str(path))
     t0 = 1_700_000_000.0
     for k in range(2500):
         t = t0 + k * 0.001
+        if step_at is not None and k * 0.001 >= step_at:
+            t -= 10.0
         meas = [0.5] * 6
         if collide_at <= k * 0.001 < collide_at + 0.2:
             meas[3] = 4.0
@@ -73,3 +78,25 @@ def test_replay_errors_name_the_file(tmp_path):
         replay_can_log(tmp_path / "x.txt", config)
     with pytest.raises(InputError, match="file not found"):
         replay_can_log(tmp_path / "x.log", config)
+
+
+def test_a_log_whose_clock_stepped_back_replays_and_says_so(tmp_path):
+    """An NTP step in the recording: the collision after it is found where a clean log has
+    it, no sample is rejected, and the summary warns (the daemon's rules, without a receive
+    clock)."""
+    config = load_config(write_config(tmp_path))
+    # python-can's CSV keeps the stamps as they were (its candump writer clamps a backward
+    # stamp to the first one: a log of frozen stamps)
+    clean, stepped = tmp_path / "clean.csv", tmp_path / "stepped.csv"
+    _record(clean, config, writer=can.CSVWriter)
+    _record(stepped, config, writer=can.CSVWriter, step_at=1.0)
+    events: dict[str, list] = {"clean": [], "stepped": []}
+    a = replay_can_log(clean, config, fmt="csv", on_event=events["clean"].append)
+    b = replay_can_log(stepped, config, fmt="csv", on_event=events["stepped"].append)
+    assert a.time_anomalies == 0 and a.warnings == ()
+    assert b.time_anomalies == 1 and b.rejected_samples == 0
+    assert [w.kind.value for w in b.warnings] == ["time_overruled"]
+    assert "backward=1" in b.warnings[0].message
+    (ea,), (eb,) = events["clean"], events["stepped"]
+    assert eb.joints == ea.joints == (4,)
+    assert eb.t == pytest.approx(ea.t - 10.0, abs=1e-6)  # the stamp as recorded

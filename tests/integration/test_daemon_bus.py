@@ -143,8 +143,9 @@ def test_mute_budget_bounds_unmute_mute_renewals(make_rig):
     assert statuses[-1].last_command_result is CommandResult.REFUSED
     rig.collide()
     assert rig.daemon.state is DaemonState.COLLISION and rig.stops()
+    rig.run(0.2)  # the contact released (a RESET while |R| is still above S trips again)
     rig.send_command(CommandCode.RESET)
-    rig.run(8.0)  # t ≈ 12 s: most of the first mute has left the 10 s window
+    rig.run(7.8)  # t ≈ 12 s: most of the first mute has left the 10 s window
     rig.send_command(CommandCode.MUTE)
     assert rig.daemon.state is DaemonState.MUTED
 
@@ -489,3 +490,70 @@ def test_a_stop_frame_that_cannot_be_sent_is_pending_until_a_send_succeeds(rig):
         ("collision", False),
         ("fault-bus", False),
     ]
+
+
+def _stop_reasons(rig) -> list[StopReason]:
+    return [rig.protocol.decode_stop(m).reason for m in rig.stops() if m.data[1] >> 4 == 0]
+
+
+def test_reset_with_the_contact_still_there_trips_again_at_once(rig):
+    """A 6 A contact held until the detector has let the persistent residue into m̂err (D7
+    lets it in after freeze_max_s; here about 3.5 s), then a RESET: the next sample stops the
+    robot again, though the detector no longer trips on it."""
+    warm(rig)
+    contact = [0.5, 6.5, 0.5, 0.5, 0.5, 0.5]
+    rig.run(0.05, measured=contact)
+    assert rig.daemon.state is DaemonState.COLLISION and _stop_reasons(rig)
+    rig.run(4.5, measured=contact)
+    assert not rig.daemon.last_decision.any_collision  # the detector alone would not stop
+    rig.send_command(CommandCode.RESET)
+    for _ in range(3):  # reset_guard.CONFIRM samples in a row
+        rig.cycle(measured=contact)
+    assert rig.daemon.state is DaemonState.COLLISION
+    assert _stop_reasons(rig) == [StopReason.COLLISION]
+    assert rig.daemon.counts["reset_retrips"] == 1
+
+
+def test_reset_after_the_contact_is_gone_monitors_without_a_warm_up(rig):
+    """The chain runs on through the latch: after RESET a new contact trips at once (no
+    0.5 s warm-up), and a RESET without contact does not stop."""
+    warm(rig)
+    rig.collide(seconds=0.05)
+    assert rig.daemon.state is DaemonState.COLLISION
+    rig.run(0.3)  # contact released
+    rig.received()
+    rig.send_command(CommandCode.RESET)
+    rig.run(0.1)
+    assert rig.daemon.state is DaemonState.MONITORING and rig.stops() == []
+    assert rig.daemon.counts["reset_retrips"] == 0
+    assert not rig.daemon.last_decision.warming_up
+    rig.collide(seconds=0.02)
+    assert rig.daemon.state is DaemonState.COLLISION
+
+
+def test_reset_after_a_fault_with_a_contact_present_trips_during_the_warm_up(rig):
+    """After an input loss the chain restarts (warm-up); the guard compares with the last
+    tested threshold, so a contact present at the RESET still stops."""
+    warm(rig)
+    rig.idle(0.06)
+    assert rig.daemon.state is DaemonState.FAULT
+    contact = [0.5, 6.5, 0.5, 0.5, 0.5, 0.5]
+    rig.run(0.2, measured=contact)  # input back, with the contact
+    rig.received()
+    rig.send_command(CommandCode.RESET)
+    for _ in range(3):
+        rig.cycle(measured=contact)
+    assert rig.daemon.last_decision.warming_up
+    assert rig.daemon.state is DaemonState.COLLISION
+    assert _stop_reasons(rig) == [StopReason.COLLISION]
+
+
+def test_a_disarm_drops_the_reset_guard(rig):
+    warm(rig)
+    contact = [0.5, 6.5, 0.5, 0.5, 0.5, 0.5]
+    rig.run(0.05, measured=contact)
+    rig.run(0.1, measured=contact, armed=False)
+    rig.send_command(CommandCode.RESET)
+    rig.run(0.05, measured=contact)  # armed again: a new start, warming up
+    assert rig.daemon.state is DaemonState.MONITORING
+    assert rig.daemon.counts["reset_retrips"] == 0

@@ -2,9 +2,12 @@
 
 Sends the E2E-protected command frame on the robot's bus. The alive counter is the daemon's
 ``LastCmdCounter`` + 1, read from its status frame (``--counter`` overrides it); the result is
-read back from the next status frames. Exit codes (the README's table): 0 accepted, 2 bad
-config or arguments, or the daemon rejected or refused the command (the line says why), 3 the bus
-cannot be opened or no status frame was heard (is the daemon running?).
+read back from the next status frames. With authenticated commands
+(``protocol.command.auth_key_file``) the frame is signed with the freshness value after the
+daemon's (its file in the state directory: run this where the daemon runs, as its user). Exit
+codes (the README's table): 0 accepted, 2 bad config or arguments, or the daemon rejected or
+refused the command (the line says why), 3 the bus cannot be opened or no status frame was
+heard (is the daemon running?).
 """
 
 from __future__ import annotations
@@ -41,12 +44,14 @@ def add_subparser(subparsers: Any) -> None:
 def _command(args: argparse.Namespace) -> int:
     import can
 
+    from vcs_edge.command_auth import freshness_file, load_key
     from vcs_edge.config import load_config, override_bus
     from vcs_edge.daemon.client import send_command
     from vcs_edge.daemon.loop import bus_open_error
     from vcs_edge.errors import BusFault, ConfigError
     from vcs_edge.frames import CommandCode, CommandResult
     from vcs_edge.frames.codec import can_filters_for
+    from vcs_edge.frames.secoc import FRESHNESS_MODULUS
 
     action = args.action or ("profile" if args.profile is not None else None)
     if action is None:
@@ -60,6 +65,19 @@ def _command(args: argparse.Namespace) -> int:
         raise ConfigError(f"--profile must be 0..{config.protocol.n_profiles - 1}")
     bus_cfg = config.bus
     protocol = config.protocol_frames()
+    auth, freshness = None, 0
+    key_file = config.protocol.command_key_file
+    if key_file is not None:
+        if args.counter is not None:
+            raise ConfigError(
+                "--counter does not go with authenticated commands (the counter is the "
+                "freshness value's low bits)"
+            )
+        auth = protocol.command_auth(load_key(key_file, key="protocol.command.auth_key_file"))
+        last, error = freshness_file(config.state.dir).load(move_aside=False)
+        if error is not None:
+            raise ConfigError(f"command freshness: {error}")
+        freshness = (last + 1) % FRESHNESS_MODULUS
     code = {
         "adapt": CommandCode.ADAPT_REQ,
         "reset": CommandCode.RESET,
@@ -81,6 +99,8 @@ def _command(args: argparse.Namespace) -> int:
             counter=args.counter,
             timeout=args.timeout,
             wait=not args.no_wait,
+            auth=auth,
+            freshness=freshness,
         )
     finally:
         bus.shutdown()

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import can
 
 from vcs_edge.frames import Command, CommandCode, CommandResult, FrameRejected, Protocol, Status
+from vcs_edge.frames.secoc import CommandAuth
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,17 +53,22 @@ def send_command(
     timeout: float = 1.0,
     wait: bool = True,
     clock: Callable[[], float] = time.monotonic,
+    auth: CommandAuth | None = None,
+    freshness: int = 0,
 ) -> CommandOutcome:
     """Send ``code`` and wait (``wait``) for the status frame that reports it.
 
     Without ``counter`` the counter is read from a status frame first (``None`` result if no
-    status frame arrives within ``timeout``)."""
+    status frame arrives within ``timeout``). With ``auth`` the frame is signed with
+    ``freshness`` and the counter is its low 4 bits."""
+    if auth is not None:
+        counter = freshness % 16
     if counter is None:
         status = _status(bus, protocol, clock() + timeout, clock)
         if status is None:
             return CommandOutcome(0, None, None)
         counter = (status.last_command_counter + 1) % 16
-    bus.send(protocol.encode_command(Command(code, argument, counter)))
+    bus.send(protocol.encode_command(Command(code, argument, counter), auth, freshness))
     if not wait:
         return CommandOutcome(counter, None, None)
     until = clock() + timeout

@@ -19,6 +19,7 @@ from the sends (:attr:`Daemon.bus_broken`); the loop replaces a broken bus
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections import Counter, deque
@@ -29,9 +30,11 @@ from typing import Any
 import can
 
 from vcs_edge import __version__
+from vcs_edge.command_auth import freshness_file, load_key
 from vcs_edge.config import Mode, Reaction, RobotConfig
 from vcs_edge.daemon.events import EventRecorder, IoWorker
 from vcs_edge.daemon.mute import MuteBudget
+from vcs_edge.daemon.reset_guard import ResetGuard
 from vcs_edge.daemon.states import Action, Input, transition
 from vcs_edge.daemon.store import StateStore
 from vcs_edge.daemon.supervisor import ErrorKind, ErrorRate, RateLimitedLog, classify_error_frame
@@ -111,9 +114,8 @@ class Daemon:
         self.observe = config.mode is Mode.OBSERVE
         self.protocol = config.protocol_frames()
         pc = config.protocol
-        self.validator = CommandValidator(
-            self.protocol, max_delta=pc.command_max_delta, n_profiles=pc.n_profiles
-        )
+        self._freshness_error: str | None = None
+        self.validator = self._command_validator(config, persist)
         self._cmd_key = (self.protocol.command.frame_id, self.protocol.command.is_extended)
         self.pipeline = Pipeline(config.codec(), config.detector, config.pairing)
         self.n_joints = config.n_joints
@@ -188,6 +190,12 @@ class Daemon:
         self._saved: DetectorState | None = None
         self._saved_key: tuple[int, DetSensitivity] | None = None
         self._seen_rejects = 0
+        self._seen_time_anomalies = 0
+        self._seen_conflicts = 0
+        self._conflict_rate = ErrorRate()
+        self.reset_guard = ResetGuard()
+        self._last_stamp = 0.0  # the frame stamp of the last sample (what events report)
+        self._last_placed = 0.0  # its placed time (the detector's)
         self._poll_due = 0.0  # poll() does nothing before this clock time (see _wake)
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -206,6 +214,11 @@ class Daemon:
             self.counts["state_corrupt"] += len(report.corrupt)
             self.counts["state_stale"] += len(report.stale)
             self.counts["learning_interrupted"] += len(report.interrupted)
+        if self._freshness_error is not None:
+            self.counts["freshness_corrupt"] += 1
+            log.error("command freshness: %s", self._freshness_error)
+        if self.validator.auth is not None:
+            log.info("commands authenticated; last freshness %d", self.validator.freshness)
         state = self._profiles.get(self.profile)
         if state is not None:
             self.detector.restore_state(state)
@@ -221,6 +234,32 @@ class Daemon:
         self._apply(Input.READY, now)
         self._next_status = now
         self._next_counters = now
+
+    def _command_validator(self, config: RobotConfig, persist: bool) -> CommandValidator:
+        """The command rule; with ``protocol.command.auth_key_file``, authenticated, its
+        freshness kept in the state directory (in memory only without ``persist``)."""
+        pc = config.protocol
+        if pc.command_key_file is None:
+            return CommandValidator(
+                self.protocol, max_delta=pc.command_max_delta, n_profiles=pc.n_profiles
+            )
+        key = load_key(pc.command_key_file, key="protocol.command.auth_key_file")
+        fresh = freshness_file(config.state.dir)
+        last = 0
+        if persist:
+            last, self._freshness_error = fresh.load()
+        return CommandValidator(
+            self.protocol,
+            max_delta=pc.command_max_delta,
+            n_profiles=pc.n_profiles,
+            auth=self.protocol.command_auth(key),
+            freshness=last,
+            # in the background (an fsync must not delay a stop); a crash before it lands can
+            # only make that one command valid once more
+            on_freshness=(lambda fv: self.worker.submit(functools.partial(fresh.save, fv)))
+            if persist
+            else None,
+        )
 
     def shutdown(self, now: float) -> None:
         """Final state save and event flush (SIGTERM); synchronous."""
@@ -244,14 +283,20 @@ class Daemon:
             self._on_command(msg, now)
             return
         pipeline = self.pipeline
-        step = pipeline.feed(msg)
+        step = pipeline.feed(msg, now)
         if step is not None:
             self._on_step(step, now)  # the stop path: before any log line
+            if pipeline.timebase.total != self._seen_time_anomalies:
+                self._log_time_anomaly(now)
             if pipeline.rejected_total != self._seen_rejects:
                 self._log_reject(now)  # a counter jump dropped by the frame of this sample
+            if pipeline.pairer.conflicts != self._seen_conflicts:
+                self._on_conflict(now)
             return
         if pipeline.rejected_total != self._seen_rejects:
             self._log_reject(now)
+        if pipeline.pairer.conflicts != self._seen_conflicts:
+            self._on_conflict(now)
         if pipeline.pairer.fault and self._armed and self.state in _SUPERVISED:
             self.fault(
                 StopReason.FAULT_INPUT_LOSS,
@@ -266,21 +311,94 @@ class Daemon:
         kind = reject.reason.name if reject is not None else "?"
         self._ratelog.log(logging.WARNING, f"reject:{kind}", now, "frame rejected: %s", reject)
 
+    def _on_conflict(self, now: float) -> None:
+        """Two different frames for one current-frame ID and cycle: someone else transmits on
+        our IDs (or a node is faulty). Counted, logged; ``foreign_tx_fault`` of them within
+        1 s is FAULT_FOREIGN_TX in any state, unarmed included: Armed itself may be what is
+        spoofed (a stop sent to a robot that is really off costs nothing)."""
+        pairer = self.pipeline.pairer
+        new = pairer.conflicts - self._seen_conflicts
+        self._seen_conflicts = pairer.conflicts
+        self.counts["frame_conflicts"] = pairer.conflicts
+        self._ratelog.log(
+            logging.WARNING,
+            "conflict",
+            now,
+            "conflicting current frames (a second transmitter?): %s; %d so far, by ID %s",
+            pairer.last_conflict,
+            pairer.conflicts,
+            {f"0x{k:03X}": n for k, n in sorted(pairer.conflicts_by_id.items())},
+        )
+        limit = self.config.supervision.foreign_tx_fault
+        within = 0
+        for _ in range(new):
+            within = self._conflict_rate.add(now)
+        if limit and within >= limit and self.state is not DaemonState.STARTING:
+            self.fault(
+                StopReason.FAULT_FOREIGN_TX,
+                now,
+                f"{within} conflicting current frames within 1 s ({pairer.last_conflict})",
+            )
+
+    def _log_time_anomaly(self, now: float) -> None:
+        timebase = self.pipeline.timebase
+        self._seen_time_anomalies = timebase.total
+        self.counts["time_anomalies"] = timebase.total
+        kind, raw = timebase.last or (None, 0.0)
+        self._ratelog.log(
+            logging.WARNING,
+            "time",
+            now,
+            "frame timestamps overruled (%s, interval %.6f s): the detector keeps the control "
+            "period; %d so far (%s)",
+            kind.value if kind else "?",
+            raw,
+            timebase.total,
+            timebase.summary(),
+        )
+
     def _on_step(self, step: Step, now: float) -> None:
-        self._last_sample_at = now
         sample = step.sample
         d = step.decision
-        if sample.armed is not self._armed:
-            self._armed = sample.armed
+        if d is None or not d.rejected:
+            # Rejected samples do not count as input: a run of them while armed ends in
+            # FAULT_INPUT_LOSS after input_timeout_s, as a silence does.
+            self._last_sample_at = now
+        self._last_stamp = sample.t
+        self._last_placed = step.t
+        if step.armed is not self._armed:
+            self._armed = step.armed
             self._poll_due = now  # the input timeout starts or stops applying
+            if not step.armed and self.pipeline.disarms_moving != self.counts["disarms_moving"]:
+                self.counts["disarms_moving"] = self.pipeline.disarms_moving
+                self._ratelog.log(
+                    logging.WARNING,
+                    "disarm",
+                    now,
+                    "disarmed while the detector last saw a joint move (%d so far): is the "
+                    "Armed signal genuine?",
+                    self.pipeline.disarms_moving,
+                )
+        if self.reset_guard.active and (d is not None or not step.armed):
+            d, retripped = self.reset_guard.check(d)
+            if retripped:
+                self.counts["reset_retrips"] += 1
+                log.warning(
+                    "RESET with the residue still above the stop's threshold on joint(s) %s",
+                    ", ".join(map(str, retripped)),
+                )
         if d is not None and not d.rejected:
             self.last_decision = d
+            if not d.warming_up:
+                self.reset_guard.tested(d)
         if d is not None and d.any_collision:
             # Muted or observing: merge trips into events (no latch holds them back).
             opens = self._merger.feed(d)
             if opens or not (self.observe or self.state is DaemonState.MUTED):
                 self._apply(Input.TRIP, now, reason=StopReason.COLLISION, decision=d)
         if d is None:
+            if step.armed:  # an unarmed sample of an armed robot, disarm not confirmed yet
+                return
             event = Input.SAMPLE_UNARMED
         elif d.sensitivity in _LEARNING:
             event = Input.SAMPLE_LEARNING
@@ -434,6 +552,8 @@ class Daemon:
         if Action.SEND_STOP in actions:
             assert reason is not None
             self._stop(0 if decision is None else joint_mask(decision), reason, now)
+            if decision is not None and reason is StopReason.COLLISION:
+                self.reset_guard.stopped(decision)
         else:
             self._last_stop_sent = False
         self.state = tr.state
@@ -462,6 +582,10 @@ class Daemon:
                 )
         if Action.RESTART_DETECTOR in actions:
             self.pipeline.restart()
+        if Action.GUARD_RESET in actions:
+            self.reset_guard.reset(
+                after_collision=before is DaemonState.COLLISION, armed=self._armed
+            )
         if Action.APPLY_ADAPT in actions:
             self.pipeline.request_adapt()
         if Action.APPLY_PROFILE in actions:
@@ -565,6 +689,8 @@ class Daemon:
             return sup.input_loss_reaction
         if reason is StopReason.FAULT_BUS:
             return sup.bus_fault_reaction
+        if reason is StopReason.FAULT_FOREIGN_TX:
+            return sup.foreign_tx_reaction
         return sup.internal_fault_reaction
 
     def _transmit(self, msg: can.Message, now: float, *, stop: bool = False) -> bool:
@@ -665,7 +791,9 @@ class Daemon:
             "stop_sent": self._last_stop_sent,
             "stop_pending": self._pending_stop is not None,
         }
-        t = self._last_t()
+        # The event's time is the frame stamp a user finds in a candump log; its pre- and
+        # post-window run on the placed time (a stepped stamp cannot stretch them).
+        stamp, placed = self._last_stamp, self._last_placed
         last = decision if decision is not None else self.last_decision
         meta["learning"] = [
             j.as_json()
@@ -675,19 +803,15 @@ class Daemon:
                 None if last is None else last.coll_bias,
             )
         ]
-        if decision is not None:
-            t = decision.t
+        if decision is not None:  # the current sample's (a trip is decided on it)
+            placed = decision.t
             meta.update(
                 joints=list(decision.joints),
                 residue=list(decision.residue),
                 threshold=list(decision.s_coll),
                 bias_generation=decision.bias_generation,
             )
-        self.recorder.trigger(kind, t, now, meta)
-
-    def _last_t(self) -> float:
-        ring = self.recorder._ring
-        return ring[-1].t if ring else 0.0
+        self.recorder.trigger(kind, stamp, placed, now, meta)
 
     def _switch_profile(self, profile: int, now: float) -> None:
         if profile == self.profile:
@@ -819,6 +943,7 @@ class Daemon:
             rejected=p.rejected_total + sum(self.validator.rejected.values()),
             incomplete=stats.incomplete + stats.missed,
             counter=self._counters_counter,
+            time_anomalies=p.timebase.total,
         )
 
     def encode_counters(self) -> can.Message:
@@ -841,6 +966,8 @@ class Daemon:
             f"stop={self.last_stop_reason.name if self.last_stop_reason else '-'} "
             f"frames={self.pipeline.frames} rejected={self.pipeline.rejected_total} "
             f"incomplete={stats.incomplete + stats.missed} "
+            f"time_anomalies={self.pipeline.timebase.total} "
+            f"conflicts={self.pipeline.pairer.conflicts} "
             f"errors={counts['error_frames']} faults="
             f"{sum(v for k, v in counts.items() if k.startswith('fault_'))} "
             f"bus_faults={counts['bus_faults']} "

@@ -20,6 +20,7 @@ import functools
 import io
 import json
 import logging
+import math
 import os
 import queue
 import threading
@@ -36,6 +37,8 @@ from vcs_edge.pipeline import Step
 log = logging.getLogger(__name__)
 
 SUFFIX = ".npz"
+MAX_RATE_HZ = 10_000
+"""The fastest control rate the pre-window ring is sized for (rows = pre_s · this)."""
 
 
 class IoWorker:
@@ -146,7 +149,11 @@ class EventRecorder:
         self.max_bytes = int(max_mb * 1024 * 1024)
         self.base_meta = base_meta
         self.worker = worker
-        self._ring: deque[Row] = deque()
+        # Bounded in rows (and so in bytes: a row holds 10 values per joint, at most 12 joints)
+        # whatever the sample times do; the horizon runs on the placed time.
+        self.max_rows = math.ceil(pre_s * MAX_RATE_HZ) + 1
+        self._ring: deque[Row] = deque(maxlen=self.max_rows)
+        self._placed: deque[float] = deque(maxlen=self.max_rows)
         self._pending: list[_Pending] = []
         self._seq = 0
         self.written = 0
@@ -171,23 +178,30 @@ class EventRecorder:
             d.sensitivity,
             daemon_state,
         )
-        ring = self._ring
+        ring, placed = self._ring, self._placed
         ring.append(row)
-        horizon = row.t - self.pre_s
-        while ring and ring[0].t < horizon:
+        t = step.t
+        placed.append(t)
+        horizon = t - self.pre_s
+        while placed and placed[0] < horizon:
+            placed.popleft()
             ring.popleft()
         if self._pending:
             for p in self._pending:
                 p.rows.append(row)
-            self._finish(lambda p: row.t >= p.t_end)
+            self._finish(lambda p: t >= p.t_end)
 
-    def trigger(self, kind: str, t: float, now: float, meta: dict[str, Any]) -> None:
-        """Start an event at sample time ``t`` (clock ``now``)."""
+    def trigger(
+        self, kind: str, stamp: float, placed: float, now: float, meta: dict[str, Any]
+    ) -> None:
+        """Start an event at the sample stamped ``stamp`` (its placed time ``placed``, clock
+        ``now``). The event's ``t`` is the stamp; the post-window ends at ``placed + post_s``."""
         self._seq += 1
-        full = {**self.base_meta, **meta, "kind": kind, "t": t, "seq": self._seq}
+        full = {**self.base_meta, **meta, "kind": kind, "t": stamp, "seq": self._seq}
         full.setdefault("wall_time", time.time())
         # The clock deadline ends the post-window if samples stop coming.
-        self._pending.append(_Pending(list(self._ring), t + self.post_s, now + self.post_s, full))
+        end = placed + self.post_s
+        self._pending.append(_Pending(list(self._ring), end, now + self.post_s, full))
         if self.post_s == 0:
             self._finish(lambda p: True)
 

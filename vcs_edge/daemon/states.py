@@ -46,7 +46,8 @@ class Action(Enum):
     RECORD = auto()  # write an event file (collision, would-stop, muted trip, fault)
     REFUSE = auto()  # a command not allowed in this state (status: REFUSED)
     CLEAR_STOP = auto()  # forget LastStopReason and a stop not yet delivered (pending)
-    RESTART_DETECTOR = auto()  # a new warm-up after leaving COLLISION/FAULT
+    RESTART_DETECTOR = auto()  # a new warm-up after leaving FAULT
+    GUARD_RESET = auto()  # the next armed sample trips if |R| is still above the stop's S
     START_MUTE = auto()
     END_MUTE = auto()
     APPLY_ADAPT = auto()
@@ -108,8 +109,13 @@ def transition(state: DaemonState, event: Input, *, observe: bool = False) -> Tr
         return _t(state)  # latched or muted: samples do not change the state
 
     if event is Input.RESET:
-        if state in _LATCHED:
-            return _t(S.IDLE, A.CLEAR_STOP, A.RESTART_DETECTOR)
+        # After a collision the chain ran on through the latch: no restart, no warm-up blind
+        # to a contact still there (the reset guard trips on it at once). After a fault the
+        # input or the loop may have failed: the chain restarts, the guard covers its warm-up.
+        if state is S.COLLISION:
+            return _t(S.IDLE, A.CLEAR_STOP, A.GUARD_RESET)
+        if state is S.FAULT:
+            return _t(S.IDLE, A.CLEAR_STOP, A.RESTART_DETECTOR, A.GUARD_RESET)
         return _t(state, A.CLEAR_STOP)
 
     if event is Input.MUTE:

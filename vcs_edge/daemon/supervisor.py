@@ -70,7 +70,8 @@ class RateLimitedLog:
 
 
 class ErrorRate:
-    """Error frames within the last second (for ``supervision.error_frames_fault``)."""
+    """Events (error frames, conflicting frames) within the last second, for the `*_fault`
+    thresholds of `supervision`."""
 
     def __init__(self) -> None:
         self._times: deque[float] = deque()

@@ -26,7 +26,8 @@ taken from the frame timestamps only.
   is then held in its place), the held frame is dropped and counted ``counter_jumps``
   (:attr:`RejectReason.COUNTER_JUMP`, :attr:`Pairer.last_reject`). A repeat of the held frame
   itself is a ``duplicate`` and does not confirm it. So one stray frame, whatever its counter,
-  can neither move ``ref`` nor make the genuine frames late: it costs at most one cycle.
+  can neither move ``ref`` nor make the genuine frames late: it costs at most one cycle for
+  its counter, and one more if it contradicts a genuine frame (a conflict, below).
 * At most ``max_open`` cycles are assembled at once (frames of cycle k+1 may overtake the last
   frame of cycle k). Opening one more drops the oldest as incomplete.
 * An open cycle whose first frame is more than ``max_age_s`` older than the newest frame is
@@ -35,6 +36,12 @@ taken from the frame timestamps only.
   samples leave in counter order, never out of order.
 * Counter values skipped between two closed cycles (no frame at all) are counted ``missed``.
 * A second frame for a slot of an open cycle is counted ``duplicate`` and ignored (first wins).
+  If its content differs (a second transmitter on the ID, a faulty node), it is also a
+  **conflict**: counted per CAN ID (:attr:`Pairer.conflicts_by_id`), and the cycle is dropped
+  as incomplete when it completes (nobody can tell which of the two frames is genuine). A frame
+  for the cycle just emitted that differs from the one used is a conflict too (the sample has
+  left; the count is what the daemon acts on). Armed is one signal of one frame
+  (``CodecSpec.armed``), so two frames disagreeing on it are such a conflict.
 * A frame for a cycle older than the newest open one is counted ``reordered`` (still used).
 * A silence of more than ``resync_gap_s`` between frames forgets the counter history (open
   cycles dropped as incomplete, a held frame dropped): a restarted sender may start at any
@@ -55,6 +62,7 @@ a fault (:attr:`Pairer.fault` uses ``fault_after``).
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass
 
 from vcs_edge.errors import ConfigError
@@ -78,6 +86,10 @@ class PairingConfig:
     resync_gap_s: float = 0.02
     fault_after: int = 5
     max_jump: int = 1
+    disarm_after: int = 3
+    """Consecutive unarmed cycles before an armed robot counts as disarmed (the pipeline's
+    rule: a stray or spoofed Armed = 0 cycle cannot send the daemon IDLE and the detector
+    into a new warm-up)."""
 
 
 @dataclass(slots=True)
@@ -116,13 +128,24 @@ class PairingStats:
 
 
 class _Open:
-    __slots__ = ("counter", "mask", "parts", "t_first")
+    __slots__ = ("conflict", "counter", "mask", "parts", "t_first")
 
     def __init__(self, counter: int | None, t_first: float, n_slots: int) -> None:
         self.counter = counter
         self.t_first = t_first
         self.mask = 0
         self.parts: list[FramePart | None] = [None] * n_slots
+        self.conflict = False
+
+
+def _differs(a: FramePart | None, b: FramePart) -> bool:
+    """Two frames for one slot and cycle with different content (a repeat is not)."""
+    return a is not None and (
+        a.measured != b.measured
+        or a.feedforward != b.feedforward
+        or a.armed != b.armed
+        or a.cycle_start != b.cycle_start
+    )
 
 
 class Pairer:
@@ -171,6 +194,12 @@ class Pairer:
         self._jumps = 0
         self._run = 0
         self._gap = 0  # cycles lost since the last sample (becomes Sample.gap)
+        self._emitted: _Open | None = None  # the last cycle emitted (late frames are compared)
+        self.conflicts = 0
+        """Frames that contradicted another frame of their slot and cycle (see the module)."""
+        self.conflicts_by_id: Counter[int] = Counter()
+        self.last_conflict = ""
+        """What the latest conflict was, for rate-limited logs."""
 
     # --- public ----------------------------------------------------------------------------
 
@@ -182,6 +211,11 @@ class Pairer:
     def fault(self) -> bool:
         """``consecutive_incomplete >= fault_after``."""
         return self._run >= self.config.fault_after
+
+    @property
+    def resyncs(self) -> int:
+        """Resyncs so far (``stats().resyncs`` without building the stats)."""
+        return self._resyncs
 
     def stats(self) -> PairingStats:
         return PairingStats(
@@ -210,6 +244,7 @@ class Pairer:
         self._late_from = self._modulus or 2
         self._last_t = None
         self._last_emitted_t = None
+        self._emitted = None
 
     def push(self, part: FramePart) -> Sample | None:
         if self._modulus is None:
@@ -240,6 +275,9 @@ class Pairer:
             if self._cand is not None:
                 self._drop_tentative()
             self._late += 1
+            emitted = self._emitted
+            if d == 0 and emitted is not None and emitted.counter == c:
+                self._check_late(emitted, part)
             return None
         limit = self._jump
         if opened:
@@ -272,12 +310,18 @@ class Pairer:
         bit = 1 << part.slot
         if cycle.mask & bit:
             self._duplicate += 1
+            if _differs(cycle.parts[part.slot], part):
+                self._conflict(part, cycle, "a second, different frame in cycle")
             return None
         cycle.mask |= bit
         cycle.parts[part.slot] = part
         if cycle.mask != self._full:
             return None
+        if cycle.conflict:
+            self._close_through(c, modulus)  # dropped: neither frame can be trusted
+            return None
         self._close_through(c, modulus, emit=cycle)
+        self._emitted = cycle
         return self._sample(cycle, t, c)
 
     def _jumped(self, part: FramePart, c: int, modulus: int) -> Sample | None:
@@ -305,6 +349,7 @@ class Pairer:
             self._close_through(before, modulus)  # lost cycles: open ones dropped, rest missed
         else:  # a new counter phase: the counter difference means nothing
             self._resyncs += 1
+            self._emitted = None
             for _ in self._open:
                 self._lose(1, dropped=True)
             self._open.clear()
@@ -370,12 +415,16 @@ class Pairer:
             if abs(t - cycle.t_first) <= window:
                 if cycle.mask & bit:
                     self._duplicate += 1
+                    if _differs(cycle.parts[part.slot], part):
+                        self._conflict(part, cycle, "a second, different frame in the window")
                     return None
                 return self._add_window(cycle, part, bit)
             self._open.clear()
             self._lose(1, dropped=True)
         elif self._last_emitted_t is not None and abs(t - self._last_emitted_t) <= window:
             self._late += 1
+            if self._emitted is not None:
+                self._check_late(self._emitted, part)
             return None
         cycle = _Open(None, t, self._n_slots)
         self._open.append(cycle)
@@ -388,9 +437,26 @@ class Pairer:
             return None
         self._open.clear()
         self._last_emitted_t = cycle.t_first
+        if cycle.conflict:
+            self._lose(1, dropped=True)
+            return None
+        self._emitted = cycle
         return self._sample(cycle, part.t, None)
 
     # --- shared ----------------------------------------------------------------------------
+
+    def _conflict(self, part: FramePart, cycle: _Open | None, what: str) -> None:
+        slot = self.layout.slots[part.slot]
+        self.conflicts += 1
+        self.conflicts_by_id[slot.frame_id] += 1
+        where = "" if part.counter is None else f" {part.counter}"
+        self.last_conflict = f"{slot.message} (0x{slot.frame_id:03X}): {what}{where}"
+        if cycle is not None:
+            cycle.conflict = True
+
+    def _check_late(self, emitted: _Open, part: FramePart) -> None:
+        if _differs(emitted.parts[part.slot], part):
+            self._conflict(part, None, "a different frame after its cycle was used,")
 
     def _lose(self, n: int, *, dropped: bool) -> None:
         if dropped:
@@ -446,6 +512,7 @@ def _check_config(config: PairingConfig) -> None:
         ("resync_gap_s", config.resync_gap_s > 0),
         ("fault_after", config.fault_after >= 1),
         ("max_jump", config.max_jump >= 1),
+        ("disarm_after", config.disarm_after >= 1),
     )
     for key, ok in checks:
         if not ok:

@@ -22,7 +22,7 @@ Decisions (see docs/protocol.md):
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 from types import MappingProxyType
@@ -39,6 +39,7 @@ from vcs_edge.frames._dbc import near_matches, raw_bounds
 from vcs_edge.frames.codec import can_filters_for
 from vcs_edge.frames.e2e import COUNTER_MODULUS, counter_delta, e2e_crc
 from vcs_edge.frames.rejects import FrameRejected, RejectReason
+from vcs_edge.frames.secoc import MAC_SIGNAL, CommandAuth, next_freshness
 
 DATA_ID_ATTRIBUTE = "VcsE2EDataID"
 CRC_SIGNAL = "CRC"
@@ -67,6 +68,7 @@ class StopReason(IntEnum):
     FAULT_BUS = 3  # bus-off, error passive, send failure
     FAULT_INTERNAL = 4  # detector or daemon error
     FAULT_OVERRUN = 5  # processing fell behind the control cycle
+    FAULT_FOREIGN_TX = 6  # conflicting current frames: a second transmitter on our IDs
 
 
 class CommandCode(IntEnum):
@@ -93,6 +95,7 @@ class CommandResult(IntEnum):
     REFUSED = 8  # valid frame, but the daemon's state does not allow it (set by the daemon)
     WRONG_ID = 9
     NOT_DATA_FRAME = 10
+    BAD_MAC = 11  # authenticated commands: forged, or replayed after a counter wrap or restart
 
     @classmethod
     def from_reject(cls, reason: RejectReason) -> CommandResult:
@@ -111,6 +114,7 @@ _RESULT_OF_REJECT = {
     RejectReason.COUNTER_JUMP: CommandResult.COUNTER_JUMP,
     RejectReason.UNKNOWN_COMMAND: CommandResult.UNKNOWN_COMMAND,
     RejectReason.BAD_ARGUMENT: CommandResult.BAD_ARGUMENT,
+    RejectReason.BAD_MAC: CommandResult.BAD_MAC,
 }
 
 
@@ -149,6 +153,7 @@ class StatusCounters:
     rejected: int
     incomplete: int
     counter: int
+    time_anomalies: int = 0  # samples whose stamp was overruled (optional signal, 4 bits)
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,6 +175,7 @@ class ProtocolNames:
     counters: str = "VCS_StatusCounters"
 
 
+TIME_ANOMALIES_SIGNAL = "TimeAnomalies"  # optional in the counters message
 _REQUIRED = {
     "stop": ("JointMask", "Reason", "RepeatIndex"),
     "command": ("Command", "Argument"),
@@ -342,6 +348,23 @@ class Protocol:
         self.command = E2EFrame(db, names.command, _REQUIRED["command"], "protocol.command")
         self.status = E2EFrame(db, names.status, _REQUIRED["status"], "protocol.status")
         self.counters = E2EFrame(db, names.counters, _REQUIRED["counters"], "protocol.counters")
+        self.command_mac = _mac_field(self.command)
+        # Every stop reason must be sendable: an integrator's DBC written for fewer reasons
+        # would otherwise fail the stop frame of the newest fault at the worst moment.
+        for frame, signal in ((self.stop, "Reason"), (self.status, "LastStopReason")):
+            lo, hi = frame._bounds[signal]
+            top = max(StopReason)
+            if not (lo <= min(StopReason) and hi >= top):
+                raise ConfigError(
+                    f"{frame.name}.{signal} allows {lo}..{hi}; it must hold every stop reason "
+                    f"up to {top} ({top.name}): extend its range in the DBC",
+                    key=f"protocol.{'stop' if frame is self.stop else 'status'}",
+                )
+        # Optional: a DBC written before it (an integrator's) still works, without the count.
+        time_sig = next(
+            (s for s in self.counters.message.signals if s.name == TIME_ANOMALIES_SIGNAL), None
+        )
+        self._time_modulus = None if time_sig is None else 1 << time_sig.length
         ids = [f.data_id for f in (self.stop, self.command, self.status, self.counters)]
         if len(set(ids)) != len(ids):
             raise ConfigError(f"E2E data IDs must differ, got {ids}", key="protocol")
@@ -435,6 +458,11 @@ class Protocol:
                 "FramesRx": counters.frames % 0x1_0000,
                 "FramesRejected": counters.rejected % 0x1_0000,
                 "CyclesIncomplete": counters.incomplete % 0x1_0000,
+                **(
+                    {}
+                    if self._time_modulus is None
+                    else {TIME_ANOMALIES_SIGNAL: counters.time_anomalies % self._time_modulus}
+                ),
             }
         )
 
@@ -445,18 +473,43 @@ class Protocol:
             rejected=raw["FramesRejected"],
             incomplete=raw["CyclesIncomplete"],
             counter=raw[COUNTER_SIGNAL],
+            time_anomalies=raw.get(TIME_ANOMALIES_SIGNAL, 0),
         )
 
     # --- command -------------------------------------------------------------------------
 
-    def encode_command(self, command: Command) -> can.Message:
-        return self.command.encode(
-            {
-                COUNTER_SIGNAL: command.counter % COUNTER_MODULUS,
-                "Command": int(CommandCode(command.code)),
-                "Argument": command.argument,
-            }
+    @property
+    def command_has_mac(self) -> bool:
+        """The command message has a ``Mac`` signal authenticated commands can use."""
+        return self.command_mac is not None
+
+    def command_auth(self, key: bytes) -> CommandAuth:
+        """The MAC rule of this command message with ``key`` (it must have a ``Mac``)."""
+        assert self.command_mac is not None, "the command message has no Mac signal"
+        byte, length = self.command_mac
+        frame = self.command
+        return CommandAuth(
+            key, frame.data_id, crc_byte=frame.crc_byte, mac_byte=byte, mac_bytes=length
         )
+
+    def encode_command(
+        self, command: Command, auth: CommandAuth | None = None, freshness: int = 0
+    ) -> can.Message:
+        """The command frame; with ``auth``, signed with ``freshness`` (whose low 4 bits must
+        be the command's counter)."""
+        values = {
+            COUNTER_SIGNAL: command.counter % COUNTER_MODULUS,
+            "Command": int(CommandCode(command.code)),
+            "Argument": command.argument,
+        }
+        if self.command_mac is not None:
+            values[MAC_SIGNAL] = 0
+        msg = self.command.encode(values)
+        if auth is None:
+            return msg
+        assert freshness % COUNTER_MODULUS == command.counter % COUNTER_MODULUS
+        values[MAC_SIGNAL] = auth.mac_value(msg.data, freshness)
+        return self.command.encode(values)
 
     def decode_command(self, msg: can.Message) -> Command:
         """ID, DLC and CRC checked command (no counter rule: see :class:`CommandValidator`)."""
@@ -466,6 +519,24 @@ class Protocol:
             argument=raw["Argument"],
             counter=raw[COUNTER_SIGNAL],
         )
+
+
+def _mac_field(frame: E2EFrame) -> tuple[int, int] | None:
+    """(first byte, bytes) of the message's ``Mac`` signal: little endian, unsigned, whole
+    bytes, 4..8 of them; ``None`` if there is no such signal."""
+    try:
+        sig = frame.message.get_signal_by_name(MAC_SIGNAL)
+    except KeyError:
+        return None
+    if (
+        sig.byte_order != "little_endian"
+        or sig.is_signed
+        or sig.start % 8
+        or sig.length % 8
+        or not 4 <= sig.length // 8 <= 8
+    ):
+        return None
+    return sig.start // 8, sig.length // 8
 
 
 def _enum(
@@ -487,11 +558,22 @@ class CommandValidator:
     """Accepts command frames by the E2E rule and counts refusals by reason.
 
     Checks, in order: ID, data frame, DLC, CRC, counter (1..``max_delta`` ahead of the last
-    accepted counter modulo 16; equal = REPLAYED, else COUNTER_JUMP), command code, argument
-    (PROFILE: 0..``n_profiles``-1; others: 0).
+    accepted counter modulo 16; equal = REPLAYED, else COUNTER_JUMP), with ``auth`` the MAC
+    with the freshness value that counter stands for (BAD_MAC; frames/secoc.py), command code,
+    argument (PROFILE: 0..``n_profiles``-1; others: 0). ``freshness``: the last accepted
+    freshness value (from the daemon's file); ``on_freshness`` is called with each new one.
     """
 
-    def __init__(self, protocol: Protocol, *, max_delta: int = 3, n_profiles: int = 8) -> None:
+    def __init__(
+        self,
+        protocol: Protocol,
+        *,
+        max_delta: int = 3,
+        n_profiles: int = 8,
+        auth: CommandAuth | None = None,
+        freshness: int = 0,
+        on_freshness: Callable[[int], None] | None = None,
+    ) -> None:
         if not 1 <= max_delta <= COUNTER_MODULUS // 2 - 1:
             raise ConfigError(
                 f"max_delta must be 1..{COUNTER_MODULUS // 2 - 1}, got {max_delta}",
@@ -510,6 +592,11 @@ class CommandValidator:
         self.last_result = CommandResult.NONE
         self.accepted = 0
         self._rejected = dict.fromkeys(RejectReason, 0)
+        self.auth = auth
+        self.freshness = freshness
+        self._on_freshness = on_freshness
+        if auth is not None:  # the counter history is the freshness value's, kept on disk
+            self.last_counter = freshness % COUNTER_MODULUS
 
     @property
     def rejected(self) -> Mapping[RejectReason, int]:
@@ -518,8 +605,9 @@ class CommandValidator:
 
     def reset(self) -> None:
         """Forget the counter history: the next command is taken with any counter (e.g. after
-        the commanding PLC restarted)."""
-        self.last_counter = None
+        the commanding PLC restarted). Not with ``auth``: its history is the freshness."""
+        if self.auth is None:
+            self.last_counter = None
 
     def validate(self, msg: can.Message) -> Command:
         """The command of ``msg``, or :class:`FrameRejected` (counted in :attr:`rejected`)."""
@@ -550,6 +638,18 @@ class CommandValidator:
                     fid,
                     f"counter {counter} after {self.last_counter} (allowed +1..+{self.max_delta})",
                 )
+        if self.auth is not None:
+            fv = next_freshness(self.freshness, counter, self.max_delta)
+            assert fv is not None  # the counter rule above holds
+            if not self.auth.verify(msg.data, fv):
+                raise FrameRejected(
+                    RejectReason.BAD_MAC, fid, f"MAC does not hold for freshness {fv}"
+                )
+            # The PLC's own frame (it has the key): its freshness is used up, whatever follows.
+            self.freshness = fv
+            self.last_counter = counter
+            if self._on_freshness is not None:
+                self._on_freshness(fv)
         try:
             code = CommandCode(raw["Command"])
         except ValueError:

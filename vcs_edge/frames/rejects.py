@@ -23,6 +23,7 @@ class RejectReason(Enum):
     COUNTER_JUMP = "counter_jump"
     UNKNOWN_COMMAND = "unknown_command"  # command code not in CommandCode
     BAD_ARGUMENT = "bad_argument"  # argument not allowed for this command
+    BAD_MAC = "bad_mac"  # an authenticated command whose MAC does not hold (forged or replayed)
 
 
 class FrameRejected(FrameError):

@@ -27,7 +27,7 @@ from vcs_edge.errors import InputError
 from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
 from vcs_edge.pipeline import Pipeline, Step
 from vcs_edge.replay.candump import CandumpLogReader
-from vcs_edge.replay.report import Watch
+from vcs_edge.replay.report import Finding, ReplayWarning, Watch
 from vcs_edge.replay.state_file import load_state_file, save_state_file
 from vcs_edge.replay.tabular import CollisionEvent, ReplaySummary
 
@@ -65,6 +65,7 @@ class CanLogSummary(ReplaySummary):
     rejected_frames: int = 0
     incomplete_cycles: int = 0
     unarmed_samples: int = 0
+    time_anomalies: int = 0  # samples whose frame stamp the time base overruled
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -73,6 +74,7 @@ class CanLogSummary(ReplaySummary):
             "rejected_frames": self.rejected_frames,
             "incomplete_cycles": self.incomplete_cycles,
             "unarmed_samples": self.unarmed_samples,
+            "time_anomalies": self.time_anomalies,
         }
 
 
@@ -195,13 +197,24 @@ def replay_can_log(
             if merger.feed(d):
                 collisions += 1
                 if on_event is not None:
-                    on_event(CollisionEvent(d.t, d.joints, d.residue, d.s_coll))
+                    # the frame stamp, as the daemon's event reports it
+                    on_event(CollisionEvent(step.sample.t, d.joints, d.residue, d.s_coll))
     except KeyboardInterrupt:
         interrupted = True
     stats = pipe.pairer.stats()
     rejected = pipe.detector.counters.rejected - rejected_before
     ref = config.spec.cycle_start
     marker = None if ref is None else f"the signal {ref.message}.{ref.signal}"
+    timebase = pipe.timebase
+    time_warning: tuple[Finding, ...] = ()
+    if timebase.total:
+        time_warning = (
+            Finding(
+                ReplayWarning.TIME_OVERRULED,
+                f"{timebase.total} samples had frame timestamps that step, freeze or bunch "
+                f"({timebase.summary()}); the detector ran them at the control period",
+            ),
+        )
     summary = CanLogSummary(
         samples=samples,
         duration_s=(t_last - t_first) if t_first is not None else 0.0,
@@ -211,6 +224,7 @@ def replay_can_log(
         rejected_frames=pipe.rejected_total,
         incomplete_cycles=stats.incomplete + stats.missed,
         unarmed_samples=unarmed,
+        time_anomalies=timebase.total,
         interrupted=interrupted,
         learning=watch.learning(pipe.detector),
         peaks=watch.peaks(),
@@ -227,7 +241,8 @@ def replay_can_log(
                 rejected_frames=pipe.rejected_total,
                 unarmed_samples=unarmed,
             )
-        ),
+        )
+        + time_warning,
     )
     if state_path:
         save_state_file(state_path, pipe.detector.export_state())

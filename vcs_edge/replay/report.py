@@ -30,6 +30,7 @@ class ReplayWarning(Enum):
     LEARNING_NOT_STARTED = "learning_not_started"
     LEARNING_UNFINISHED = "learning_unfinished"
     INTERRUPTED = "interrupted"
+    TIME_OVERRULED = "time_overruled"  # frame stamps stepped, froze or bunched (CAN logs)
 
 
 @dataclass(frozen=True, slots=True)
