@@ -17,10 +17,12 @@ frames, of one kind per run:
 * ``reject``: frames the codec must refuse (our IDs with a wrong DLC, as remote or CAN FD
   frames, with 29-bit IDs; IDs of no message);
 * ``replay``: genuine robot frames of the last 2 s, sent again;
-* ``random``: random payloads on the current-frame IDs (a faulty node);
+* ``random``: random payloads on the current-frame IDs (a faulty node; the default protocol's
+  E2E CRC refuses all but 1 in 256 of them);
 * ``error``: error frames with random error classes (python-can ``is_error_frame``);
 * ``armed``: the feedforward frame that carries Armed, with Armed = 0, the current cycle
-  counter and random currents (a spoofed disarm), sent before the genuine frames.
+  counter, random currents and a valid CRC (a spoofed disarm by a sender that knows the
+  public E2E rule), sent before the genuine frames.
 
 **Reported** per kind, against the same run without fuzz: contacts caught (a COLLISION stop in
 [onset, end + 0.1 s]), contacts *covered* (caught, or the robot already stopped by a latched
@@ -282,7 +284,9 @@ def fuzz_run(kind: str | None, loops: int, rate: float = RATE, seed: int = 1) ->
         "counts": {
             k: v
             for k, v in sorted(daemon.counts.items())
-            if k.startswith(("fault_", "frame_conflicts", "error_frames", "time_", "reset_"))
+            if k.startswith(
+                ("fault_", "frame_conflicts", "error_frames", "time_", "reset_", "suspect_")
+            )
         },
         "rejected": daemon.pipeline.rejected_total,
     }

@@ -912,6 +912,15 @@ def _check_against_dbc(
         frames_ = ("stop", "status", "counters", "command")
         key = f"protocol.{which}.message" if which in frames_ else "protocol"
         raise ConfigError(exc.message, path=top.file, line=top.marks.line(key), key=key) from None
+    shared = set(codec.data_ids) & {
+        f.data_id for f in (frames.stop, frames.command, frames.status, frames.counters)
+    }
+    if shared:
+        raise top.error(
+            f"a current frame and a protocol frame share the E2E data ID {min(shared)}; each "
+            "protected message needs its own",
+            "dbc",
+        )
     if protocol.command_key_file is not None and not frames.command_has_mac:
         raise top.error(
             f"message {protocol.names.command} has no {MAC_SIGNAL} signal (a whole number of "

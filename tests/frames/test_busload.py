@@ -45,12 +45,14 @@ def test_default_protocol_six_joints_at_1khz(db: Database) -> None:
     assert bus_load(traffic, 500_000) > 1.0  # does not fit a 500 kbit/s bus
 
 
-def test_default_protocol_twelve_joints_at_1khz_fits(db: Database) -> None:
-    assert bus_load(cycle_traffic(Codec(db, default_spec(12)), 1000.0), 1_000_000) == pytest.approx(
-        0.810
-    )
-    # The rejected alternative, three 16-bit currents per frame: 4 + 4 frames for 12 joints.
-    assert bus_load([(8, 8000.0)], 1_000_000) == pytest.approx(1.080)
+def test_default_protocol_nine_and_twelve_joints(db: Database) -> None:
+    """Three currents per frame (the CRC byte takes the fourth's room): 9 joints fit 1 kHz on
+    a 1 Mbit/s bus, 12 joints (4 + 4 frames) do not; at 500 Hz they do (docs/protocol.md)."""
+    nine = cycle_traffic(Codec(db, default_spec(9)), 1000.0)
+    assert bus_load(nine, 1_000_000) == pytest.approx(0.810)
+    twelve = Codec(db, default_spec(12))
+    assert bus_load(cycle_traffic(twelve, 1000.0), 1_000_000) == pytest.approx(1.080)
+    assert bus_load(cycle_traffic(twelve, 500.0), 1_000_000) == pytest.approx(0.540)
 
 
 def test_one_frame_per_joint_and_signal(db: Database) -> None:

@@ -143,15 +143,19 @@ def load_text() -> str:
 def test_six_joint_layout_uses_two_plus_two_frames(codec6: Codec) -> None:
     layout = codec6.layout
     assert [s.frame_id for s in layout.slots] == [0x100, 0x101, 0x110, 0x111]
-    assert layout.slots[1].measured_joints == (4, 5)
+    assert layout.slots[1].measured_joints == (3, 4, 5)
     assert layout.slots[2].has_armed and layout.slots[2].has_cycle_start
+    assert all(s.has_e2e for s in layout.slots)
     assert layout.counter_modulus == 64
     assert layout.complete_mask == 0b1111
 
 
-def test_twelve_joints_fit_three_plus_three_frames(db: Database) -> None:
+def test_twelve_joints_take_four_plus_four_frames(db: Database) -> None:
     codec = Codec(db, default_spec(12))
-    assert [s.frame_id for s in codec.layout.slots] == [0x100, 0x101, 0x102, 0x110, 0x111, 0x112]
+    assert [s.frame_id for s in codec.layout.slots] == [
+        *range(0x100, 0x104),
+        *range(0x110, 0x114),
+    ]
 
 
 def test_can_filters_pass_exactly_the_codec_frames(codec6: Codec) -> None:
@@ -159,6 +163,7 @@ def test_can_filters_pass_exactly_the_codec_frames(codec6: Codec) -> None:
         {"can_id": fid, "can_mask": 0x7FF, "extended": False}
         for fid in (0x100, 0x101, 0x110, 0x111)
     ]
+    # 0x102 is a current frame of the protocol, not of a six-joint robot
     with (
         can.Bus(interface="virtual", channel="vcs-frames-test", receive_own_messages=False) as tx,
         can.Bus(
@@ -233,18 +238,85 @@ def test_rejections(codec6: Codec) -> None:
     assert reject(codec6, fd) is RejectReason.NOT_DATA_FRAME
 
 
+def sealed(codec: Codec, frame_id: int, data: bytes) -> can.Message:
+    out = bytearray(data)
+    codec.seal(frame_id, out)
+    return can.Message(arbitration_id=frame_id, is_extended_id=False, data=out)
+
+
 def test_not_available_marker_is_out_of_range(db: Database, codec6: Codec) -> None:
     message = db.get_message_by_name("VCS_MeasCurrent1")
-    values = {"I_J1": 0, "I_J2": -8192, "I_J3": 0, "I_J4": 0, "CycleCounter": 1}  # -8192 = n/a
+    values = {"CRC": 0, "I_J1": 0, "I_J2": -8192, "I_J3": 0, "CycleCounter": 1}  # -8192 = n/a
     data = message.encode(values, scaling=False, strict=False)
-    assert (
-        reject(codec6, can.Message(arbitration_id=0x100, is_extended_id=False, data=data))
-        is RejectReason.OUT_OF_RANGE
-    )
+    assert reject(codec6, sealed(codec6, 0x100, data)) is RejectReason.OUT_OF_RANGE
     values["I_J2"] = -8191  # the most negative valid value
     data = message.encode(values, scaling=False, strict=False)
-    part = codec6.decode(can.Message(arbitration_id=0x100, is_extended_id=False, data=data))
+    part = codec6.decode(sealed(codec6, 0x100, data))
     assert part.measured[1] == pytest.approx(-40.955)
+
+
+# --- E2E of the current frames -----------------------------------------------------------
+
+
+def test_current_frames_carry_the_e2e_crc_by_hand(codec6: Codec) -> None:
+    """CRC-8/SAE-J1850 over the data ID (LE) and bytes 1..7, as docs/protocol.md says."""
+    from vcs_edge.frames import crc8_sae_j1850
+
+    ids = {0x100: 0x5C10, 0x101: 0x5C11, 0x110: 0x5C20, 0x111: 0x5C21}
+    for msg in codec6.encode_cycle([1.0] * 6, [-2.0] * 6, counter=17, armed=True):
+        d = bytes(msg.data)
+        data_id = ids[msg.arbitration_id]
+        assert d[0] == crc8_sae_j1850(bytes([data_id & 0xFF, data_id >> 8]) + d[1:])
+        assert codec6.decode(msg).counter == 17
+
+
+def test_a_corrupted_or_misrouted_current_frame_is_bad_crc(codec6: Codec) -> None:
+    good = codec6.encode_cycle([1.0] * 6, [-2.0] * 6, counter=3)
+    for bit in range(64):
+        data = bytearray(good[0].data)
+        data[bit // 8] ^= 1 << (bit % 8)
+        msg = can.Message(arbitration_id=0x100, is_extended_id=False, data=data)
+        assert reject(codec6, msg) is RejectReason.BAD_CRC, bit
+    # the same layout on another protected ID: its data ID differs
+    moved = can.Message(arbitration_id=0x101, is_extended_id=False, data=good[0].data)
+    assert reject(codec6, moved) is RejectReason.BAD_CRC
+
+
+def test_seal_fills_in_the_crc_after_a_patch(codec6: Codec) -> None:
+    msg = codec6.encode_cycle([0.5] * 6, [0.5] * 6, counter=1)[2]
+    data = bytearray(msg.data)
+    data[7] = (data[7] & 0xC0) | 42
+    codec6.seal(0x110, data)
+    part = codec6.decode(can.Message(arbitration_id=0x110, is_extended_id=False, data=data))
+    assert part.counter == 42
+    with pytest.raises(KeyError):
+        codec6.seal(0x102, data)
+
+
+def test_a_half_protected_message_is_a_config_error(db: Database) -> None:
+    from .conftest import DEFAULT_DBC
+
+    text = DEFAULT_DBC.read_text()
+    no_id = text.replace('BA_ "VcsE2EDataID" BO_ 256 23568;\n', "")
+    with pytest.raises(ConfigError, match="CRC signal but no VcsE2EDataID"):
+        Codec(dbc_from_text(no_id), default_spec(6))
+    no_crc = text.replace(' SG_ CRC : 0|8@1+ (1,0) [0|255] "" VCS\n SG_ I_J1', " SG_ I_J1", 1)
+    with pytest.raises(ConfigError, match="VcsE2EDataID but no CRC"):
+        Codec(dbc_from_text(no_crc), default_spec(6))
+
+
+def test_two_protected_messages_cannot_share_a_data_id() -> None:
+    from .conftest import DEFAULT_DBC
+
+    text = DEFAULT_DBC.read_text().replace(
+        'BA_ "VcsE2EDataID" BO_ 272 23584;', 'BA_ "VcsE2EDataID" BO_ 272 23568;'
+    )
+    with pytest.raises(ConfigError, match="VCS_MeasCurrent1 and VCS_FfCurrent1 have the same"):
+        Codec(dbc_from_text(text), default_spec(6))
+
+
+def test_the_cia402_example_has_no_e2e(cia_db: Database) -> None:
+    assert not any(s.has_e2e for s in Codec(cia_db, cia402_spec()).layout.slots)
 
 
 def test_encode_refuses_values_the_dbc_cannot_carry(codec6: Codec) -> None:

@@ -21,7 +21,9 @@ DOC = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
 
 
 def _g(x: float | None) -> str:
-    return "-" if x is None else f"{x:g}"
+    if x is None:
+        return "-"
+    return str(int(x)) if x == int(x) else f"{x:g}"  # 4294967295, not 4.29497e+09
 
 
 def rows(message: Message) -> list[str]:

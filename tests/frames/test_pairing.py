@@ -296,7 +296,7 @@ def test_any_order_within_a_cycle_gives_the_same_sample(order: list[int], k: int
 
 
 @settings(deadline=None)  # shared 2-core CI machine: no per-example deadline
-@given(st.permutations(range(6)))
+@given(st.permutations(range(8)))
 def test_any_order_within_a_twelve_joint_cycle(order: list[int]) -> None:
     parts = parts_of(7, 12)
     samples = run(Pairer(codec(12).layout), [parts[i] for i in order])
@@ -375,14 +375,14 @@ def _crossed(parts: list[FramePart], counter: int) -> bool:
 
 
 def stray(slot: int, payload: bytes, t: float, *, with_counter: bool = True) -> FramePart | None:
-    """What the codec makes of an arbitrary payload on the ID of ``slot`` (None: rejected)."""
+    """What the codec makes of an arbitrary payload on the ID of ``slot`` (None: rejected),
+    sealed with a valid E2E CRC: the worst case, a stray frame that passes the CRC check."""
     c = codec(6, with_counter)
-    frame = can.Message(
-        arbitration_id=c.layout.slots[slot].frame_id,
-        is_extended_id=False,
-        data=payload,
-        timestamp=t,
-    )
+    fid = c.layout.slots[slot].frame_id
+    data = bytearray(payload)
+    if len(data) == 8:
+        c.seal(fid, data)
+    frame = can.Message(arbitration_id=fid, is_extended_id=False, data=data, timestamp=t)
     try:
         return c.decode(frame)
     except FrameRejected:

@@ -125,7 +125,9 @@ def test_codec_decodes_and_rejects_as_with_cantools(
     length = fast.layout.slots[[s.frame_id for s in fast.layout.slots].index(frame_id)].length
     # Mostly the right length, sometimes not; any payload (out-of-range values included).
     n = data.draw(st.one_of(st.just(length), st.integers(0, 8)))
-    payload = data.draw(st.binary(min_size=n, max_size=n))
+    payload = bytearray(data.draw(st.binary(min_size=n, max_size=n)))
+    if n == length and data.draw(st.booleans()):  # mostly a valid E2E CRC (if protected)
+        fast.seal(frame_id, payload, is_extended=is_ext)
     msg = can.Message(
         arbitration_id=frame_id,
         is_extended_id=is_ext,
@@ -139,7 +141,8 @@ def test_not_available_marker_rejected_the_same_way(db: Database) -> None:
     fast, slow = _codecs(db, default_spec(6))
     msg = fast.encode_cycle([0.0] * 6, [0.0] * 6, counter=3)[0]
     data = bytearray(msg.data)
-    data[0], data[1] = 0x00, (data[1] & 0xC0) | 0x20  # I_J1 raw -8192 (0x2000)
+    data[1], data[2] = 0x00, (data[2] & 0xC0) | 0x20  # I_J1 (bits 8..21) raw -8192 (0x2000)
+    fast.seal(msg.arbitration_id, data)
     msg.data = data
     assert _outcome(fast, msg) == _outcome(slow, msg)
     out = _outcome(fast, msg)

@@ -140,6 +140,29 @@ def test_status_round_trip(
     assert protocol.decode_status(frame) == status
 
 
+def test_status_flags_round_trip_and_are_optional(protocol: Protocol, db: Database) -> None:
+    status = Status(
+        DaemonState.MONITORING,
+        SensitivityState.IDLE,
+        True,
+        0,
+        3,
+        1,
+        last_stop_reason=StopReason.FAULT_FOREIGN_TX,
+        state_rejected=True,
+        mute_budget_used=True,
+    )
+    assert protocol.decode_status(protocol.encode_status(status)) == status
+    # an integrator's DBC without the two flags still works; they read as False
+    text = DEFAULT_DBC.read_text()
+    for name in ("StateRejected", "MuteBudgetUsed"):
+        text = "\n".join(line for line in text.split("\n") if name not in line)
+    plain = Protocol(dbc_from_text(text), ProtocolNames())
+    got = plain.decode_status(plain.encode_status(status))
+    assert not got.state_rejected and not got.mute_budget_used
+    assert got.last_stop_reason is StopReason.FAULT_FOREIGN_TX
+
+
 def test_status_wraps_bias_generation_and_saturates_incomplete_run(protocol: Protocol) -> None:
     status = Status(
         DaemonState.MONITORING, SensitivityState.ADAPT, True, 2, 0x1_0003, 21, incomplete_run=1000

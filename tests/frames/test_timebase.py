@@ -158,8 +158,9 @@ def test_a_stamp_that_is_not_a_number_is_counted_and_placed_on():
     placed = regular(tb, 20)
     t = tb.place(math.nan, 1)
     assert t == pytest.approx(placed[-1] + P) and tb.anomalies == {TimeAnomaly.BACKWARD: 1}
-    # the offset was not touched: the next genuine stamp continues as before
-    assert tb.place(T0 + 21 * P, 2) == T0 + 21 * P
+    # the offset was not touched, and the next stamp is compared over both cycles
+    assert tb.place(T0 + 21 * P, 1) == T0 + 21 * P
+    assert tb.total == 1
     assert math.isnan(TimeBase().place(math.nan, None))  # nothing to place a first NaN after
 
 

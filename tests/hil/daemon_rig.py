@@ -426,7 +426,8 @@ def _encode_rows(codec: Any, run: RobotRun, armed: bool) -> list[list[tuple[int,
 
 def _check_counter_patch(codec: Any, run: RobotRun) -> None:
     """The player sets the cycle counter by patching bits 56..61 of each frame (byte 7, the
-    default DBC's CycleCounter); prove that on a few cycles against the codec itself."""
+    default DBC's CycleCounter) and sealing it again (the E2E CRC, ``Codec.seal``); prove that
+    on a few cycles against the codec itself."""
     base = _encode_rows(codec, run, True)
     for row, counter in ((0, 1), (min(1, run.cycles - 1), 63), (run.cycles - 1, 42)):
         want = codec.encode_cycle(
@@ -436,8 +437,16 @@ def _check_counter_patch(codec: Any, run: RobotRun) -> None:
             armed=True,
             cycle_start=run.cycle_start[row],
         )
-        got = [bytes(d[:7]) + bytes([(d[7] & 0xC0) | counter]) for _, d in base[row]]
+        got = [bytes(_patched(codec, ident, d, counter)) for ident, d in base[row]]
         assert got == [bytes(m.data) for m in want], "the player's counter patch is wrong"
+
+
+def _patched(codec: Any, ident: int, data: bytearray, counter: int) -> bytearray:
+    """``data`` with the cycle counter ``counter`` (bits 56..61) and its CRC sealed again."""
+    out = bytearray(data)
+    out[7] = (data[7] & 0xC0) | counter
+    codec.seal(ident, out)
+    return out
 
 
 def write_player_log(
@@ -478,7 +487,7 @@ def write_player_log(
         t = t0 + k * period
         c = k & 0x3F
         for i, (ident, data) in enumerate(frames):
-            payload = bytes(data[:7]).hex().upper() + f"{(data[7] & 0xC0) | c:02X}"
+            payload = _patched(codec, ident, data, c).hex().upper()
             out.append(f"({t + i * 1e-6:.6f}) {LOG_IFACE} {ident:03X}#{payload}")
         if extra is not None:
             for j, text in enumerate(extra(k)):

@@ -30,7 +30,19 @@ pytestmark = pytest.mark.hil
 FLOOD_N = int(os.environ.get("VCS_EDGE_HIL_FLOOD_N", "20000"))
 CLOCK = 0x111  # the observers' robot clock: strays go to the other current IDs
 BAD_CMD = "0123ABCD"  # a command payload whose CRC byte (0x01) is wrong (E2E CRC is 0x9D)
-OOR = "0020000000000000"  # I_J1 (or I_J5) raw -8192: "not available", below the DBC minimum
+# Current-frame payloads without their CRC byte (byte 0) and counter byte (byte 7), sealed by
+# ``current()``: OOR puts raw -8192 (the DBC's "not available", below its minimum) in the first
+# joint of the frame (bits 8..21).
+OOR = "002000000000"
+QUIET = "000000000000"
+
+
+def current(rig: r.Rig, ident: int, body: str, counter_byte: int) -> str:
+    """A current frame in cansend notation with a valid E2E CRC: it passes the CRC check and
+    meets the rule the test is about (range, cycle counter)."""
+    data = bytearray(bytes(1) + bytes.fromhex(body) + bytes([counter_byte]))
+    rig.codec.seal(ident, data)
+    return f"{ident:03X}#{data.hex().upper()}"
 
 
 def cangen(
@@ -70,6 +82,10 @@ def test_malformed_traffic_and_floods(rig: r.Rig) -> None:
     obs = rig.observer(clock_id=CLOCK)
     daemon, status = rig.start_daemon(cfg, obs)
     iface = rig.iface
+
+    def current_frame(ident: int, body: str, counter_byte: int) -> str:
+        return current(rig, ident, body, counter_byte)
+
 
     # -- 1. dropped by the kernel filter: nothing changes
     rig.cansend(
@@ -112,8 +128,14 @@ def test_malformed_traffic_and_floods(rig: r.Rig) -> None:
         payload[0] = e2e_crc(0x5C02, payload, 0)
         return f"0A0#{payload.hex().upper()}"
 
-    current = ["100#0102", "111#", "101#R", f"100#{OOR[:-2]}05", f"101#{OOR[:-2]}06"]
-    rig.cansend(*current)
+    bad_current = [
+        "100#0102",
+        "111#",
+        "101#R",
+        current_frame(0x100, OOR, 0x05),
+        current_frame(0x101, OOR, 0x06),
+    ]
+    rig.cansend(*bad_current)
     commands = [  # (frame, LastCmdResult it must produce)
         ("0A0#0101", CommandResult.WRONG_DLC),
         (bad_crc(cmd(CommandCode.RESET, 1)), CommandResult.BAD_CRC),
@@ -134,8 +156,8 @@ def test_malformed_traffic_and_floods(rig: r.Rig) -> None:
             what=f"LastCmdResult {result.name} for {frame}",
         )
     accepted = sum(res is CommandResult.ACCEPTED for _, res in commands)
-    n_rx = len(current) + len(commands)
-    n_rejected = len(current) + len(commands) - accepted
+    n_rx = len(bad_current) + len(commands)
+    n_rejected = len(bad_current) + len(commands) - accepted
     c = r.wait_until(
         lambda: (x := obs.counters()[-1][1]).frames == n_rx and x,
         60,
@@ -150,11 +172,11 @@ def test_malformed_traffic_and_floods(rig: r.Rig) -> None:
     for i, k in enumerate(range(hz * 3 // 5, hz * 18 // 5, hz // 10)):
         kind = i % 4
         if kind == 0:  # a far-off cycle counter (20 ahead), plausible currents
-            strays[k] = f"110#00000000000000{(k + 20) % 64 | 0x40:02X}"  # Armed set
+            strays[k] = current_frame(0x110, QUIET, (k + 20) % 64 | 0x40)  # Armed set
         elif kind == 1:  # a far-off cycle counter (30 behind) on a measured frame
-            strays[k] = f"100#00000000000000{(k - 30) % 64:02X}"
+            strays[k] = current_frame(0x100, QUIET, (k - 30) % 64)
         elif kind == 2:  # out of range, the next cycle's counter
-            strays[k] = f"101#{OOR[:-2]}{(k + 1) % 64:02X}"
+            strays[k] = current_frame(0x101, OOR, (k + 1) % 64)
         else:  # wrong DLC
             strays[k] = "110#00000000"
     far_off = sum(1 for i in range(len(strays)) if i % 4 in (0, 1))

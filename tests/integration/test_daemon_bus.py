@@ -368,6 +368,24 @@ def test_corrupt_state_file_is_moved_aside(make_rig, tmp_path):
     assert rig.daemon.counts["state_corrupt"] == 1
     assert rig.daemon.detector.export_state() == rig.daemon._fresh
     warm(rig)  # and it runs
+    rig.run(0.06)
+    statuses = rig.statuses(rig.received())
+    assert statuses and all(s.state_rejected for s in statuses)  # the PLC sees it
+    assert "state_rejected=1" in rig.daemon.status_line()
+
+
+def test_a_clean_start_shows_no_rejected_state_and_the_mute_budget_flag_follows_it(make_rig):
+    rig = make_rig(extra="  mute_budget_s: 1.0\n  mute_window_s: 10.0\n")
+    warm(rig)
+    rig.run(0.06)
+    assert not any(s.state_rejected or s.mute_budget_used for s in rig.statuses(rig.received()))
+    rig.send_command(CommandCode.MUTE)
+    rig.run(1.2)  # the whole budget is used
+    rig.received()
+    rig.run(0.1)
+    statuses = rig.statuses(rig.received())
+    assert statuses and statuses[-1].mute_budget_used
+    assert "mute_left=0s" in rig.daemon.status_line()
 
 
 def test_a_state_file_with_a_blinding_bias_is_not_loaded(make_rig, tmp_path):

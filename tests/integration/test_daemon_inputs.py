@@ -111,3 +111,28 @@ def test_a_disarm_while_the_robot_moves_is_reported(rig, caplog):
     assert rig.daemon.state is DaemonState.IDLE
     assert rig.daemon.counts["disarms_moving"] == 1
     assert "disarmed while the detector last saw a joint move" in caplog.text
+
+
+def test_a_trip_on_a_cycle_a_later_frame_contradicts_is_reported_as_suspect(make_rig, caplog):
+    """A spoofed last frame of the cycle (a valid CRC: a sender that knows the public rule)
+    completes it with a current the robot does not draw: the detector trips on it and the
+    stop goes out (the safe side). The genuine frame, late, contradicts it: the trip is
+    counted as suspect and the log says why. (foreign_tx_fault raised so that the detector,
+    not the conflict count, decides first.)"""
+    rig = make_rig(extra="  foreign_tx_fault: 100")
+    warm(rig)
+    spoof = frame_of(rig, "VCS_FfCurrent2", ff=[0.5, 0.5, 0.5, 0.5, 9.5, 0.5])
+    with caplog.at_level(logging.WARNING, logger="vcs_edge"):
+        for _ in range(50):
+            rig.now += 0.001
+            rig.k += 1
+            genuine = rig.codec.encode_cycle([0.5] * N, [0.5] * N, counter=rig.k, t=rig.now)
+            for msg in [*genuine[:-1], spoof(rig.k, rig.now), genuine[-1]]:
+                rig.plc.send(msg)
+            rig.pump()
+            if rig.daemon.state is DaemonState.COLLISION:
+                break
+    assert rig.daemon.state is DaemonState.COLLISION
+    assert stop_reasons(rig)[0] is StopReason.COLLISION
+    assert rig.daemon.counts["suspect_trips"] == 1
+    assert "a foreign transmitter on the current-frame IDs?" in caplog.text

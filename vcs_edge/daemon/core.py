@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import time
 from collections import Counter, deque
 from collections.abc import Callable
@@ -57,6 +58,8 @@ from vcs_edge.pipeline import EventMerger, Pipeline, Step
 
 log = logging.getLogger("vcs_edge.daemon")
 
+SUSPECT_WINDOW_S = 0.1
+"""How close a collision stop and a contradicted sample must be to mark the stop suspect."""
 _SUPERVISED = (DaemonState.MONITORING, DaemonState.LEARNING, DaemonState.MUTED)
 _LATCHED = (DaemonState.COLLISION, DaemonState.FAULT)
 STOP_RETRY_S = 0.01  # a pending stop frame's first copy is tried again this often
@@ -192,6 +195,12 @@ class Daemon:
         self._seen_rejects = 0
         self._seen_time_anomalies = 0
         self._seen_conflicts = 0
+        self._state_rejected = 0  # profile files refused at start
+        self._seen_late = 0
+        self._late_conflict_at = -math.inf  # the last frame that contradicted an emitted cycle
+        self._collision_stop_at = -math.inf  # the last collision stop sent
+        self._suspect_counted = True
+        self._mute_left = config.supervision.mute_budget_s  # as of the last status frame
         self._conflict_rate = ErrorRate()
         self.reset_guard = ResetGuard()
         self._last_stamp = 0.0  # the frame stamp of the last sample (what events report)
@@ -213,6 +222,13 @@ class Daemon:
             self.learning_interrupted = list(report.interrupted)
             self.counts["state_corrupt"] += len(report.corrupt)
             self.counts["state_stale"] += len(report.stale)
+            # profiles that run from Coll_bias0 although a file was there (daemon.json only
+            # picks the active profile: its loss rejects no learned state)
+            self._state_rejected = (
+                sum(p.name.startswith("profile-") for p in report.corrupt)
+                + len(report.stale)
+                + len(report.errors)
+            )
             self.counts["learning_interrupted"] += len(report.interrupted)
         if self._freshness_error is not None:
             self.counts["freshness_corrupt"] += 1
@@ -329,6 +345,10 @@ class Daemon:
             pairer.conflicts,
             {f"0x{k:03X}": n for k, n in sorted(pairer.conflicts_by_id.items())},
         )
+        if pairer.late_conflicts != self._seen_late:
+            self._seen_late = pairer.late_conflicts
+            self._late_conflict_at = now
+            self._check_suspect(now)
         limit = self.config.supervision.foreign_tx_fault
         within = 0
         for _ in range(new):
@@ -339,6 +359,23 @@ class Daemon:
                 now,
                 f"{within} conflicting current frames within 1 s ({pairer.last_conflict})",
             )
+
+    def _check_suspect(self, now: float) -> None:
+        """A collision stop within SUSPECT_WINDOW_S of a frame that contradicted a sample
+        already used (in either order: the filtered residue peaks a few cycles after a
+        polluted sample) may be a foreign transmitter's doing. The stop stands (it is the safe
+        side); it is counted once as ``suspect_trips`` and logged."""
+        if self._suspect_counted or abs(now - self._late_conflict_at) > SUSPECT_WINDOW_S:
+            return
+        if abs(self._collision_stop_at - self._late_conflict_at) > SUSPECT_WINDOW_S:
+            return
+        self._suspect_counted = True
+        self.counts["suspect_trips"] += 1
+        log.warning(
+            "a collision stop came within %.0f ms of a frame contradicting a sample already "
+            "used: a foreign transmitter on the current-frame IDs?",
+            1000 * SUSPECT_WINDOW_S,
+        )
 
     def _log_time_anomaly(self, now: float) -> None:
         timebase = self.pipeline.timebase
@@ -554,6 +591,9 @@ class Daemon:
             self._stop(0 if decision is None else joint_mask(decision), reason, now)
             if decision is not None and reason is StopReason.COLLISION:
                 self.reset_guard.stopped(decision)
+                self._collision_stop_at = now
+                self._suspect_counted = False
+                self._check_suspect(now)
         else:
             self._last_stop_sent = False
         self.state = tr.state
@@ -876,6 +916,7 @@ class Daemon:
             self._apply(Input.MUTE_EXPIRED, now)
         if now >= self._next_status:
             self._next_status = now + self._status_period
+            self._mute_left = self.mute_budget.left(now)
             self._transmit(self.encode_status(), now)
         if now >= self._next_counters:
             self._next_counters = now + self._counters_period
@@ -928,6 +969,8 @@ class Daemon:
             last_command_counter=self.validator.last_seen_counter,
             last_command_result=self.validator.last_result,
             incomplete_run=self.pipeline.pairer.consecutive_incomplete,
+            state_rejected=self._state_rejected > 0,
+            mute_budget_used=self._mute_left <= 0.0,
         )
 
     def encode_status(self) -> can.Message:
@@ -967,7 +1010,9 @@ class Daemon:
             f"frames={self.pipeline.frames} rejected={self.pipeline.rejected_total} "
             f"incomplete={stats.incomplete + stats.missed} "
             f"time_anomalies={self.pipeline.timebase.total} "
-            f"conflicts={self.pipeline.pairer.conflicts} "
+            f"conflicts={self.pipeline.pairer.conflicts} suspect_trips={counts['suspect_trips']} "
+            f"mute_left={self._mute_left:.0f}s "
+            f"state_rejected={self._state_rejected} "
             f"errors={counts['error_frames']} faults="
             f"{sum(v for k, v in counts.items() if k.startswith('fault_'))} "
             f"bus_faults={counts['bus_faults']} "

@@ -14,6 +14,12 @@ message of the shipped DBCs). Any other message (a big-endian or float signal) i
 
 Every message that carries a mapped value is a *slot* of the control cycle; a cycle is complete
 when every slot has arrived (see :mod:`vcs_edge.frames.pairing`).
+
+**E2E**: a message with a ``CRC`` signal (one whole byte) and a ``VcsE2EDataID`` attribute is
+E2E protected as the stop frame is (:mod:`vcs_edge.frames.e2e`): :meth:`Codec.decode` refuses a
+frame whose CRC does not hold (``BAD_CRC``) before anything else of it is read, and
+:meth:`Codec.encode_cycle` fills it in. Its cycle counter is the alive counter. The default
+protocol's current frames are protected; a DBC without the signal (the CiA 402 example) is not.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ from cantools.database.can import Database, Message, Signal
 
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames._dbc import near_matches, raw_bounds
+from vcs_edge.frames.e2e import CRC_SIGNAL, DATA_ID_ATTRIBUTE, crc_function
 from vcs_edge.frames.rejects import FrameRejected, RejectReason
 from vcs_edge.frames.spec import MAX_JOINTS, CodecSpec, SignalRef
 
@@ -65,6 +72,7 @@ class Slot:
     has_counter: bool
     has_armed: bool
     has_cycle_start: bool
+    has_e2e: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,6 +172,9 @@ class _Plan:
         "armed",
         "checks",
         "counter",
+        "crc",
+        "crc_byte",
+        "crc_data_id",
         "cycle_start",
         "feedforward",
         "frame_id",
@@ -189,8 +200,13 @@ class _Plan:
         cycle_start: _Linear | None,
         checked: tuple[str, ...],
         precompile: bool,
+        e2e: tuple[int, int] | None = None,
     ) -> None:
         self.slot = slot
+        # (data ID, CRC byte) of an E2E-protected message: its CRC rule, precomputed
+        self.crc_byte = -1 if e2e is None else e2e[1]
+        self.crc_data_id = 0 if e2e is None else e2e[0]
+        self.crc = None if e2e is None else crc_function(e2e[0], e2e[1], message.length)
         self.message = message
         self.frame_id = message.frame_id
         self.is_fd = bool(message.is_fd)
@@ -252,6 +268,11 @@ class Codec:
         return tuple(p.message.name for p in self._plan_by_slot if p.precompiled)
 
     @property
+    def data_ids(self) -> tuple[int, ...]:
+        """The E2E data IDs of the protected current messages."""
+        return tuple(p.crc_data_id for p in self._plan_by_slot if p.crc is not None)
+
+    @property
     def frames(self) -> tuple[tuple[int, bool], ...]:
         """``(frame_id, is_extended)`` of every frame the codec decodes."""
         return tuple((s.frame_id, s.is_extended) for s in self.layout.slots)
@@ -260,6 +281,15 @@ class Codec:
     def can_filters(self) -> list[CanFilter]:
         """python-can ``can_filters`` passing exactly the codec's frames (for kernel filters)."""
         return can_filters_for(self.frames)
+
+    def seal(self, frame_id: int, data: bytearray, *, is_extended: bool = False) -> None:
+        """Fill in the E2E CRC of a current frame whose payload was changed in place (a frame
+        player patching the cycle counter); nothing for an unprotected message."""
+        plan = self._plans.get(frame_key(frame_id, is_extended))
+        if plan is None:
+            raise KeyError(f"frame 0x{frame_id:X} is not a current frame of this codec")
+        if plan.crc is not None:
+            data[plan.crc_byte] = plan.crc(data)
 
     def decode(self, msg: can.Message) -> FramePart:
         """Decode one received frame. Raises :class:`FrameRejected` (a ``FrameError``) with a
@@ -275,6 +305,13 @@ class Codec:
         if len(data) != plan.length:
             raise FrameRejected(
                 RejectReason.WRONG_DLC, fid, f"{len(data)} bytes, {plan.length} expected"
+            )
+        crc = plan.crc
+        if crc is not None and data[plan.crc_byte] != crc(data):
+            raise FrameRejected(
+                RejectReason.BAD_CRC,
+                fid,
+                f"{plan.message.name}: CRC 0x{data[plan.crc_byte]:02X}, expected 0x{crc(data):02X}",
             )
         try:
             raw = plan.unpack(data)
@@ -339,9 +376,11 @@ class Codec:
                     name = names[ref[0]]
                     values[name] = _flag_physical(plan.message.get_signal_by_name(name), flag)
             try:
-                data = plan.message.encode(values, scaling=True, strict=True)
+                data = bytearray(plan.message.encode(values, scaling=True, strict=True))
             except (cantools.database.EncodeError, ValueError, KeyError) as exc:
                 raise ValueError(f"cannot encode {plan.message.name}: {exc}") from exc
+            if plan.crc is not None:
+                data[plan.crc_byte] = plan.crc(data)
             out.append(
                 can.Message(
                     timestamp=t,
@@ -445,6 +484,7 @@ def _compile(
 
     slots: list[Slot] = []
     plans: dict[int, _Plan] = {}
+    data_ids: dict[int, str] = {}
     for index, msg_name in enumerate(order):
         message = names[msg_name]
         entry = per_msg[msg_name]
@@ -463,7 +503,16 @@ def _compile(
             has_counter=entry["counter"] is not None,
             has_armed=entry["armed"] is not None,
             has_cycle_start=entry["cycle_start"] is not None,
+            has_e2e=(e2e := _e2e_of(message)) is not None,
         )
+        if e2e is not None:
+            other = data_ids.setdefault(e2e[0], msg_name)
+            if other != msg_name:  # a frame of one would pass the other's CRC
+                raise ConfigError(
+                    f"messages {other} and {msg_name} have the same {DATA_ID_ATTRIBUTE} "
+                    f"{e2e[0]}; each E2E-protected message needs its own",
+                    key="dbc",
+                )
         slots.append(slot)
         plans[frame_key(slot.frame_id, slot.is_extended)] = _Plan(
             slot=index,
@@ -475,8 +524,34 @@ def _compile(
             cycle_start=entry["cycle_start"],
             checked=tuple(checked),
             precompile=precompile,
+            e2e=e2e,
         )
     return CycleLayout(n_joints=n, slots=tuple(slots), counter_modulus=modulus), plans
+
+
+def _e2e_of(message: Message) -> tuple[int, int] | None:
+    """(data ID, CRC byte) if the message is E2E protected (a ``CRC`` signal and a data ID
+    attribute), ``None`` if it has neither; a half-protected message is a config error."""
+    names = {s.name for s in message.signals}
+    attr = (message.dbc.attributes if message.dbc else {}).get(DATA_ID_ATTRIBUTE)
+    data_id = int(attr.value) if attr is not None else 0
+    if CRC_SIGNAL not in names:
+        if data_id:
+            raise ConfigError(
+                f"message {message.name} has a {DATA_ID_ATTRIBUTE} but no {CRC_SIGNAL} signal",
+                key="dbc",
+            )
+        return None
+    crc = message.get_signal_by_name(CRC_SIGNAL)
+    if crc.length != 8 or crc.is_signed or crc.start % 8 or crc.byte_order != "little_endian":
+        raise ConfigError(f"{message.name}.{CRC_SIGNAL} must be one whole unsigned byte", key="dbc")
+    if not 0 < data_id <= 0xFFFF:
+        raise ConfigError(
+            f"message {message.name} has a {CRC_SIGNAL} signal but no {DATA_ID_ATTRIBUTE} in "
+            "1..65535 (the E2E data ID)",
+            key="dbc",
+        )
+    return data_id, crc.start // 8
 
 
 def _compile_counters(

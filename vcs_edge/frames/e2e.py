@@ -1,4 +1,5 @@
-"""End-to-end protection of the stop, status and command frames (AUTOSAR E2E profile 1 style).
+"""End-to-end protection of the stop, status, command and (where their DBC has it, as the default
+one does) current frames (AUTOSAR E2E profile 1 style).
 
 Rule, for a frame with 16-bit data ID ``D`` and payload bytes ``p[0..n-1]`` whose CRC signal
 occupies byte ``k``::
@@ -18,7 +19,7 @@ applied once over the whole sequence; it is not claimed bit-exact to any AUTOSAR
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 
 def _table(poly: int) -> tuple[int, ...]:
@@ -50,6 +51,24 @@ def e2e_crc(data_id: int, payload: bytes | bytearray, crc_byte: int) -> int:
     )
 
 
+def crc_function(data_id: int, crc_byte: int, length: int) -> Callable[[bytes | bytearray], int]:
+    """``e2e_crc(data_id, payload, crc_byte)`` for payloads of ``length`` bytes, with the data
+    ID's part precomputed (one per current frame on the daemon's hot path)."""
+    table = _J1850
+    start = table[table[0xFF ^ (data_id & 0xFF)] ^ (data_id >> 8)]
+    positions = tuple(i for i in range(length) if i != crc_byte)
+
+    def crc(payload: bytes | bytearray) -> int:
+        c = start
+        for i in positions:
+            c = table[c ^ payload[i]]
+        return c ^ 0xFF
+
+    return crc
+
+
+DATA_ID_ATTRIBUTE = "VcsE2EDataID"  # the DBC message attribute with the 16-bit data ID
+CRC_SIGNAL = "CRC"
 COUNTER_MODULUS = 16  # 4-bit alive counter
 
 

@@ -41,7 +41,9 @@ taken from the frame timestamps only.
   as incomplete when it completes (nobody can tell which of the two frames is genuine). A frame
   for the cycle just emitted that differs from the one used is a conflict too (the sample has
   left; the count is what the daemon acts on). Armed is one signal of one frame
-  (``CodecSpec.armed``), so two frames disagreeing on it are such a conflict.
+  (``CodecSpec.armed``), so two frames disagreeing on it are such a conflict. Counter mode
+  only: in time-window mode a second frame in the window cannot be told from the next cycle's
+  under a stuck clock, so it stays a plain duplicate (first wins).
 * A frame for a cycle older than the newest open one is counted ``reordered`` (still used).
 * A silence of more than ``resync_gap_s`` between frames forgets the counter history (open
   cycles dropped as incomplete, a held frame dropped): a restarted sender may start at any
@@ -200,6 +202,8 @@ class Pairer:
         self.conflicts_by_id: Counter[int] = Counter()
         self.last_conflict = ""
         """What the latest conflict was, for rate-limited logs."""
+        self.late_conflicts = 0
+        """Conflicts with a cycle already emitted (its sample may have been polluted)."""
 
     # --- public ----------------------------------------------------------------------------
 
@@ -414,17 +418,15 @@ class Pairer:
             cycle = self._open[0]
             if abs(t - cycle.t_first) <= window:
                 if cycle.mask & bit:
+                    # No conflict here: without a counter, a second transmitter cannot be told
+                    # from the next cycle's frame under a stuck clock (first wins, as before).
                     self._duplicate += 1
-                    if _differs(cycle.parts[part.slot], part):
-                        self._conflict(part, cycle, "a second, different frame in the window")
                     return None
                 return self._add_window(cycle, part, bit)
             self._open.clear()
             self._lose(1, dropped=True)
         elif self._last_emitted_t is not None and abs(t - self._last_emitted_t) <= window:
             self._late += 1
-            if self._emitted is not None:
-                self._check_late(self._emitted, part)
             return None
         cycle = _Open(None, t, self._n_slots)
         self._open.append(cycle)
@@ -437,10 +439,6 @@ class Pairer:
             return None
         self._open.clear()
         self._last_emitted_t = cycle.t_first
-        if cycle.conflict:
-            self._lose(1, dropped=True)
-            return None
-        self._emitted = cycle
         return self._sample(cycle, part.t, None)
 
     # --- shared ----------------------------------------------------------------------------
@@ -457,6 +455,7 @@ class Pairer:
     def _check_late(self, emitted: _Open, part: FramePart) -> None:
         if _differs(emitted.parts[part.slot], part):
             self._conflict(part, None, "a different frame after its cycle was used,")
+            self.late_conflicts += 1  # the sample that left may be polluted
 
     def _lose(self, n: int, *, dropped: bool) -> None:
         if dropped:

@@ -37,12 +37,16 @@ from vcs_edge.detector import SensitivityState as SensitivityState  # re-exporte
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames._dbc import near_matches, raw_bounds
 from vcs_edge.frames.codec import can_filters_for
-from vcs_edge.frames.e2e import COUNTER_MODULUS, counter_delta, e2e_crc
+from vcs_edge.frames.e2e import (
+    COUNTER_MODULUS,
+    CRC_SIGNAL,
+    DATA_ID_ATTRIBUTE,
+    counter_delta,
+    e2e_crc,
+)
 from vcs_edge.frames.rejects import FrameRejected, RejectReason
 from vcs_edge.frames.secoc import MAC_SIGNAL, CommandAuth, next_freshness
 
-DATA_ID_ATTRIBUTE = "VcsE2EDataID"
-CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
 
 _E = TypeVar("_E", bound=Enum)
@@ -143,6 +147,8 @@ class Status:
     last_command_counter: int = 0
     last_command_result: CommandResult = CommandResult.NONE
     incomplete_run: int = 0
+    state_rejected: bool = False  # optional signal StateRejected
+    mute_budget_used: bool = False  # optional signal MuteBudgetUsed
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,6 +182,8 @@ class ProtocolNames:
 
 
 TIME_ANOMALIES_SIGNAL = "TimeAnomalies"  # optional in the counters message
+# optional one-bit signals of the status message and the Status field each carries
+STATUS_FLAGS = (("StateRejected", "state_rejected"), ("MuteBudgetUsed", "mute_budget_used"))
 _REQUIRED = {
     "stop": ("JointMask", "Reason", "RepeatIndex"),
     "command": ("Command", "Argument"),
@@ -349,6 +357,9 @@ class Protocol:
         self.status = E2EFrame(db, names.status, _REQUIRED["status"], "protocol.status")
         self.counters = E2EFrame(db, names.counters, _REQUIRED["counters"], "protocol.counters")
         self.command_mac = _mac_field(self.command)
+        self._status_flags = {s.name for s in self.status.message.signals} & {
+            name for name, _ in STATUS_FLAGS
+        }
         # Every stop reason must be sendable: an integrator's DBC written for fewer reasons
         # would otherwise fail the stop frame of the newest fault at the worst moment.
         for frame, signal in ((self.stop, "Reason"), (self.status, "LastStopReason")):
@@ -431,6 +442,11 @@ class Protocol:
                 "LastCmdCounter": status.last_command_counter % COUNTER_MODULUS,
                 "LastCmdResult": int(CommandResult(status.last_command_result)),
                 "IncompleteRun": min(max(status.incomplete_run, 0), 255),
+                **{
+                    name: int(bool(getattr(status, attr)))
+                    for name, attr in STATUS_FLAGS
+                    if name in self._status_flags
+                },
             }
         )
 
@@ -449,6 +465,7 @@ class Protocol:
             last_command_counter=raw["LastCmdCounter"],
             last_command_result=_enum(CommandResult, raw["LastCmdResult"], msg, "LastCmdResult"),
             incomplete_run=raw["IncompleteRun"],
+            **{attr: bool(raw[name]) for name, attr in STATUS_FLAGS if name in raw},
         )
 
     def encode_counters(self, counters: StatusCounters) -> can.Message:

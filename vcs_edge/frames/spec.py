@@ -20,7 +20,7 @@ from vcs_edge.errors import ConfigError
 MAX_JOINTS = 16  # the stop frame's JointMask has 16 bits
 
 # Names in configs/vcs_edge.dbc (the default protocol).
-DEFAULT_JOINTS_PER_FRAME = 4
+DEFAULT_JOINTS_PER_FRAME = 3  # 3 × 14 bits, the CRC byte and the counter: 8 bytes
 DEFAULT_MAX_JOINTS = 12
 
 

@@ -90,19 +90,28 @@ class TimeBase:
         self._stamp: float | None = None
         self._t = -math.inf
         self._rx: float | None = None
+        self._carry: int | None = 0  # cycles of overruled NaN stamps since the last stamp
 
     def place(self, stamp: float, cycles: int | None, rx: float | None = None) -> float:
         """The time of a sample stamped ``stamp``. ``cycles``: control cycles since the previous
         sample as the pairer counted them (``None`` across a resync or without a counter);
         ``rx``: the receive time on CLOCK_MONOTONIC (``None`` in a replay)."""
         prev, prev_rx = self._stamp, self._rx
-        self._rx = rx
         if not math.isfinite(stamp):  # never from a kernel; an overruled sample, no re-anchor
             self._count(TimeAnomaly.BACKWARD, math.nan)
             if prev is None:
                 return stamp  # nothing to place it after: the detector rejects it
             self._t = self._after(self._elapsed(cycles, rx, prev_rx))
+            # the next stamp is compared with the last finite one: over both samples' cycles
+            self._carry = None if cycles is None or self._carry is None else self._carry + cycles
             return self._t
+        own = cycles  # this sample's cycles (the time an overruled stamp adds)
+        if cycles is not None and self._carry is not None:
+            cycles += self._carry  # the stamp interval spans an overruled NaN sample too
+        elif self._carry is None:
+            cycles = None
+        self._carry = 0
+        self._rx = rx
         self._stamp = stamp
         if prev is None:  # the first sample
             self._t = stamp + self._offset
@@ -131,7 +140,7 @@ class TimeBase:
         if kind is None and not t > self._t:  # rounding after a huge offset: never seen
             kind = TimeAnomaly.IRREGULAR
         if kind is not None:
-            t = self._after(self._elapsed(cycles, rx, prev_rx))
+            t = self._after(self._elapsed(own, rx, prev_rx))
             self._offset = t - stamp  # re-anchor: the next stamps flow on from here
             self._base = None
             self._count(kind, raw)
