@@ -336,19 +336,6 @@ class Daemon:
         new = pairer.conflicts - self._seen_conflicts
         self._seen_conflicts = pairer.conflicts
         self.counts["frame_conflicts"] = pairer.conflicts
-        self._ratelog.log(
-            logging.WARNING,
-            "conflict",
-            now,
-            "conflicting current frames (a second transmitter?): %s; %d so far, by ID %s",
-            pairer.last_conflict,
-            pairer.conflicts,
-            {f"0x{k:03X}": n for k, n in sorted(pairer.conflicts_by_id.items())},
-        )
-        if pairer.late_conflicts != self._seen_late:
-            self._seen_late = pairer.late_conflicts
-            self._late_conflict_at = now
-            self._check_suspect(now)
         limit = self.config.supervision.foreign_tx_fault
         within = 0
         for _ in range(new):
@@ -359,6 +346,19 @@ class Daemon:
                 now,
                 f"{within} conflicting current frames within 1 s ({pairer.last_conflict})",
             )
+        if pairer.late_conflicts != self._seen_late:
+            self._seen_late = pairer.late_conflicts
+            self._late_conflict_at = now
+            self._check_suspect(now)
+        self._ratelog.log(
+            logging.WARNING,
+            "conflict",
+            now,
+            "conflicting current frames (a second transmitter?): %s; %d so far, by ID %s",
+            pairer.last_conflict,
+            pairer.conflicts,
+            {f"0x{k:03X}": n for k, n in sorted(pairer.conflicts_by_id.items())},
+        )
 
     def _check_suspect(self, now: float) -> None:
         """A collision stop within SUSPECT_WINDOW_S of a frame that contradicted a sample
@@ -416,14 +416,9 @@ class Daemon:
                     "Armed signal genuine?",
                     self.pipeline.disarms_moving,
                 )
+        retripped: tuple[int, ...] = ()
         if self.reset_guard.active and (d is not None or not step.armed):
             d, retripped = self.reset_guard.check(d)
-            if retripped:
-                self.counts["reset_retrips"] += 1
-                log.warning(
-                    "RESET with the residue still above the stop's threshold on joint(s) %s",
-                    ", ".join(map(str, retripped)),
-                )
         if d is not None and not d.rejected:
             self.last_decision = d
             if not d.warming_up:
@@ -433,6 +428,12 @@ class Daemon:
             opens = self._merger.feed(d)
             if opens or not (self.observe or self.state is DaemonState.MUTED):
                 self._apply(Input.TRIP, now, reason=StopReason.COLLISION, decision=d)
+        if retripped:  # logged after the stop went out
+            self.counts["reset_retrips"] += 1
+            log.warning(
+                "RESET with the residue still above the stop's threshold on joint(s) %s",
+                ", ".join(map(str, retripped)),
+            )
         if d is None:
             if step.armed:  # an unarmed sample of an armed robot, disarm not confirmed yet
                 return
