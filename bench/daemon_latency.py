@@ -41,6 +41,7 @@ import struct
 import tempfile
 import threading
 import time
+import urllib.request
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -49,19 +50,20 @@ from typing import Any
 import can
 from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 
-from vcs_edge.config import RobotConfig, load_config
+from vcs_edge.config import MetricsConfig, RobotConfig, load_config
 from vcs_edge.daemon import DaemonLoop
 from vcs_edge.frames import Command, CommandCode
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _config(tmp: Path, channel: str) -> RobotConfig:
+def _config(tmp: Path, channel: str, metrics_port: int | None = None) -> RobotConfig:
     config = load_config(ROOT / "configs" / "ns12.yaml")
     # A generous input timeout: on a shared machine a scheduling stall must not turn the
     # benchmark into a fault test.
     return replace(
         config,
+        metrics=MetricsConfig(listen=None if metrics_port is None else ("127.0.0.1", metrics_port)),
         supervision=replace(config.supervision, input_timeout_s=1.0),
         bus=replace(config.bus, interface="virtual", channel=channel, bitrate=None),
         state=replace(config.state, dir=tmp / "state"),
@@ -157,9 +159,9 @@ class _TimingBus:
         self.feeder.shutdown()
 
 
-def daemon_latency(trials: int) -> tuple[list[float], list[float]]:
+def daemon_latency(trials: int, metrics_port: int | None = None) -> tuple[list[float], list[float]]:
     with tempfile.TemporaryDirectory() as tmp:
-        config = _config(Path(tmp), "bench-lat")
+        config = _config(Path(tmp), "bench-lat", metrics_port)
         script = _Script(config)
         ref: list[DaemonLoop] = []
         proxy: list[_TimingBus] = []
@@ -335,11 +337,13 @@ def _socket_controller(rx_path: str, sink: socket.socket, seconds: float, conn: 
     conn.send((k, time.process_time() - cpu0, time.perf_counter() - t0))
 
 
-def cpu_breakdown(seconds: float, bus: str = "virtual") -> CpuShare:
+def cpu_breakdown(
+    seconds: float, bus: str = "virtual", metrics_port: int | None = None
+) -> CpuShare:
     """Run the real loop for ``seconds`` at 1 kHz x 6 joints on ``bus`` ("virtual" or
     "socket", see the module docstring) and measure who spends what."""
     with tempfile.TemporaryDirectory() as tmp:
-        config = _config(Path(tmp), "bench-cpu")
+        config = _config(Path(tmp), "bench-cpu", metrics_port)
         timers: list[_RecvTimer] = []
         rx_path, tx_path = os.path.join(tmp, "daemon.sock"), os.path.join(tmp, "plc.sock")
 
@@ -416,6 +420,193 @@ def cpu_share(seconds: float, bus: str = "virtual") -> tuple[float, int]:
     return r.loop, r.cycles
 
 
+_SCRAPER = """
+import sys, time, urllib.request
+url, period = sys.argv[1], float(sys.argv[2])
+n = 0
+while True:
+    try:
+        with urllib.request.urlopen(url, timeout=1.0) as r:
+            r.read()
+        n += 1
+    except OSError:
+        pass
+    time.sleep(period)
+"""
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class _ReplayBus(can.BusABC):
+    """Pre-encoded frames, handed out as fast as the loop takes them; then the loop stops."""
+
+    def __init__(self, frames: list[can.Message], loop_ref: list[DaemonLoop]) -> None:
+        self.frames = frames
+        self.i = 0
+        self.warmup = min(400, len(frames) // 4)
+        self.cpu_start = 0.0
+        self.cpu_end: float | None = None
+        self.loop_ref = loop_ref
+        self.channel_info = "replay"
+        super().__init__(channel="replay")
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self.i >= len(self.frames):
+            if self.cpu_end is None:
+                self.cpu_end = time.thread_time()
+            self.loop_ref[0].request_stop()
+            return None, True
+        if self.i == self.warmup:  # the loop's start-up (state load, gc.collect) is not counted
+            self.cpu_start = time.thread_time()
+        msg = self.frames[self.i]
+        self.i += 1
+        return msg, True
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+
+def _frame_cpu_us(cycles: int, with_metrics: bool) -> float:
+    """The real loop's thread CPU per frame over ``cycles`` cycles of 4 frames (no waiting:
+    the bus hands frames out at once). With metrics: the endpoint up, never published (its cost
+    per publication is measured apart), so the figure is the per-frame and per-sample part."""
+    with tempfile.TemporaryDirectory() as tmp:
+        config = _config(Path(tmp), "bench-frames", 0 if with_metrics else None)
+        config = replace(config, metrics=replace(config.metrics, interval_s=1e9))
+        codec = config.codec()
+        frames = []
+        for k in range(1, cycles + 1):
+            for m in codec.encode_cycle([0.5 + 0.01 * (k % 5)] * 6, [0.5] * 6, counter=k):
+                m.timestamp = k * 0.001
+                frames.append(m)
+        ref: list[DaemonLoop] = []
+        bus = _ReplayBus(frames, ref)
+        loop = DaemonLoop(config, bus_factory=lambda c, f: bus)
+        ref.append(loop)
+        loop.run()
+        assert bus.cpu_end is not None
+        return (bus.cpu_end - bus.cpu_start) / (len(frames) - bus.warmup) * 1e6
+
+
+def _publish_and_scrape_cpu_us(n: int) -> tuple[float, float, int]:
+    """(µs of loop CPU per publication, µs of the server thread's CPU per scrape over HTTP,
+    series per scrape), on a daemon that has learned and tripped (every series present)."""
+    from vcs_edge.daemon import Daemon, IoWorker
+    from vcs_edge.daemon.telemetry import Telemetry
+    from vcs_edge.metrics.exporter import Exporter
+
+    with tempfile.TemporaryDirectory() as tmp:
+        config = _config(Path(tmp), "bench-publish")
+        daemon = Daemon(config, lambda m: None, worker=IoWorker(threaded=False))
+        daemon.start(0.0)
+        script = _Script(config)
+        for m in script.trial():
+            daemon.handle_message(m, m.timestamp)
+            daemon.poll(m.timestamp)
+        tele = Telemetry(daemon, Exporter("bench", ("127.0.0.1", 0)), 0.25)
+        tele.start(0.0)
+        try:
+            publish = []
+            for i in range(n):
+                t0 = time.thread_time()
+                tele.publish(float(i))
+                publish.append(time.thread_time() - t0)
+            thread = tele.exporter._thread
+            assert thread is not None and thread.ident is not None
+            clock = time.pthread_getcpuclockid(thread.ident)
+            url = f"http://127.0.0.1:{tele.exporter.port}/metrics"
+            body = urllib.request.urlopen(url, timeout=5).read().decode()
+            series = sum(1 for line in body.splitlines() if line and not line.startswith("#"))
+            c0 = time.clock_gettime(clock)
+            for _ in range(n):
+                urllib.request.urlopen(url, timeout=5).read()
+            scrape = (time.clock_gettime(clock) - c0) / n
+        finally:
+            tele.close()
+    return statistics.median(publish) * 1e6, scrape * 1e6, series
+
+
+def metrics_cost(repeats: int, cycles: int, trials: int, scrape_hz: float) -> dict[str, Any]:
+    """What the metrics endpoint costs the daemon (issue 13), part by part, each measured as
+    CPU time (not wall time: the figure must not move with the machine's other load):
+
+    * per frame: the real loop's thread CPU per frame, endpoint on against off, interleaved
+      ``repeats`` times, times 4,000 frames/s (1 kHz x 4 frames). The fastest run of each: on
+      this shared machine the spread between runs (±5 µs) is larger than the difference, and the
+      least disturbed run is the one that measures the code;
+    * per publication: the snapshot, ``1/interval_s`` = 4 times a second;
+    * per scrape: the endpoint's server thread, at Prometheus's 15 s and at ``vcs-edge top``'s
+      4 Hz.
+
+    And the stop-path latency, endpoint on (scraped at ``scrape_hz`` by another process)
+    against off, interleaved."""
+    import subprocess
+    import sys
+
+    frame = {"off": [], "on": []}  # type: dict[str, list[float]]
+    latency = {"off": [], "on": []}  # type: dict[str, list[float]]
+    for _ in range(repeats):
+        for mode in ("off", "on"):
+            frame[mode].append(_frame_cpu_us(cycles, mode == "on"))
+    for _ in range(3):
+        for mode in ("off", "on"):
+            port = free_port() if mode == "on" else None
+            scraper = None
+            if port is not None:
+                url = f"http://127.0.0.1:{port}/metrics"
+                scraper = subprocess.Popen(
+                    [sys.executable, "-c", _SCRAPER, url, str(1.0 / scrape_hz)]
+                )
+            try:
+                latency[mode].extend(daemon_latency(trials, port)[0])
+            finally:
+                if scraper is not None:
+                    scraper.kill()
+                    scraper.wait()
+    publish_us, scrape_us, series = _publish_and_scrape_cpu_us(200)
+    off, on = min(frame["off"]), min(frame["on"])
+    per_frame_pp = (on - off) * 4000 / 1e4  # µs per frame x frames/s -> % of a core
+    publish_pp = publish_us * 4 / 1e4
+    out: dict[str, Any] = {
+        "repeats": repeats,
+        "cycles": cycles,
+        "frame_cpu_us": {
+            "off": off,
+            "on": on,
+            "off_median": statistics.median(frame["off"]),
+            "on_median": statistics.median(frame["on"]),
+            "off_runs": frame["off"],
+            "on_runs": frame["on"],
+        },
+        "publish_cpu_us": publish_us,
+        "scrape_cpu_us": scrape_us,
+        "series_per_scrape": series,
+        "cpu_pp": {
+            "per_frame": per_frame_pp,
+            "publish": publish_pp,
+            "scrape_prometheus_15s": scrape_us / 15 / 1e4,
+            "scrape_top_4hz": scrape_us * 4 / 1e4,
+        },
+        "latency_scrape_hz": scrape_hz,
+    }
+    out["cpu_pp"]["total_prometheus"] = (
+        per_frame_pp + publish_pp + out["cpu_pp"]["scrape_prometheus_15s"]
+    )
+    out["cpu_pp"]["total_with_top"] = per_frame_pp + publish_pp + out["cpu_pp"]["scrape_top_4hz"]
+    for mode, values in latency.items():
+        out[f"stop_latency_{mode}"] = {
+            "n": len(values),
+            "p50_us": statistics.median(values) * 1e6,
+            "p99_us": _pct(values, 0.99) * 1e6,
+        }
+    out["load_average"] = os.getloadavg()[0]
+    return out
+
+
 def _pct(values: list[float], q: float) -> float:
     values = sorted(values)
     return values[min(len(values) - 1, int(q * len(values)))]
@@ -424,8 +615,22 @@ def _pct(values: list[float], q: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer trials, shorter CPU runs (< 30 s)")
+    ap.add_argument(
+        "--metrics-cost",
+        action="store_true",
+        help="only the cost of the metrics endpoint: on against off, interleaved",
+    )
+    ap.add_argument(
+        "--scrape-hz",
+        type=float,
+        default=4.0,
+        help="with --metrics-cost: the scraper's rate during the latency runs (4, top's)",
+    )
+    ap.add_argument("--json", metavar="PATH", help="with --metrics-cost: write the figures there")
     args = ap.parse_args(argv)
     logging.disable(logging.CRITICAL)  # the stop path logs a warning per trial
+    if args.metrics_cost:
+        return _print_metrics_cost(args)
     trials = 40 if args.quick else 200
     lat, lat_cpu = daemon_latency(trials)
     echo = echo_latency(2000 if args.quick else 10000)
@@ -451,6 +656,39 @@ def main(argv: list[str] | None = None) -> int:
             f"the rest {(r.loop - r.recv) * 100:4.1f} %)   sender {sender} {r.sender * 100:4.1f} %"
             f"   this process {r.process * 100:5.1f} %   ({r.cycles} cycles)"
         )
+    return 0
+
+
+def _print_metrics_cost(args: argparse.Namespace) -> int:
+    import json
+
+    repeats, cycles, trials = (3, 2000, 40) if args.quick else (15, 3000, 200)
+    r = metrics_cost(repeats, cycles, trials, args.scrape_hz)
+    f, pp = r["frame_cpu_us"], r["cpu_pp"]
+    print(f"metrics endpoint cost, CPU time (load average {r['load_average']:.1f}):")
+    print(
+        f"  loop CPU per frame, fastest of {repeats} interleaved runs of {cycles} cycles: off "
+        f"{f['off']:.2f} us, on {f['on']:.2f} us -> {pp['per_frame']:+.2f} points at 4000 "
+        f"frames/s (medians {f['off_median']:.1f} / {f['on_median']:.1f} us)"
+    )
+    print(
+        f"  snapshot {r['publish_cpu_us']:.0f} us x 4/s -> {pp['publish']:.2f} points;  "
+        f"scrape ({r['series_per_scrape']} series) {r['scrape_cpu_us']:.0f} us of the server "
+        f"thread: every 15 s {pp['scrape_prometheus_15s']:.3f} points, at 4 Hz (top) "
+        f"{pp['scrape_top_4hz']:.2f} points"
+    )
+    print(
+        f"  total: {pp['total_prometheus']:+.2f} points of a core with Prometheus, "
+        f"{pp['total_with_top']:+.2f} with vcs-edge top running"
+    )
+    for mode in ("off", "on"):
+        lat = r[f"stop_latency_{mode}"]
+        print(
+            f"  stop latency, metrics {mode:3} (scraped at {args.scrape_hz:g} Hz when on): "
+            f"p50 {lat['p50_us']:6.1f} us  p99 {lat['p99_us']:6.1f} us  ({lat['n']} stops)"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(r, indent=1) + "\n")
     return 0
 
 

@@ -140,6 +140,14 @@ class StateConfig:
     rejected as corrupt: a learned bias blinds the monitor up to its value."""
 
 
+class JournalMode(Enum):
+    """``events.journal``: send one systemd-journal entry per event file (daemon/journal.py)."""
+
+    AUTO = "auto"  # when the daemon's output goes to the journal ($JOURNAL_STREAM: a unit)
+    ON = "on"
+    OFF = "off"
+
+
 @dataclass(frozen=True, slots=True)
 class EventsConfig:
     dir: Path
@@ -147,6 +155,18 @@ class EventsConfig:
     pre_s: float = 2.0
     post_s: float = 0.5
     rearm_s: float = 0.5
+    journal: JournalMode = JournalMode.AUTO
+
+
+@dataclass(frozen=True, slots=True)
+class MetricsConfig:
+    """``metrics``: the Prometheus endpoint (vcs_edge/metrics; off unless ``listen`` is set)."""
+
+    listen: tuple[str, int] | None = None
+    """(host, port) of the HTTP endpoint; one port per robot on a multi-robot PC."""
+    interval_s: float = 0.25
+    """How often the loop publishes its values to the endpoint (the hot path never waits on a
+    scrape: a scrape reads the last published values)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,6 +182,7 @@ class RobotConfig:
     supervision: SupervisionConfig
     state: StateConfig
     events: EventsConfig
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
     database: Database = field(compare=False, repr=False, default=None)  # type: ignore[assignment]
 
     @property
@@ -504,6 +525,7 @@ _TOP = (
     "supervision",
     "state",
     "events",
+    "metrics",
 )
 
 
@@ -549,6 +571,7 @@ def load_config(path: str | Path) -> RobotConfig:
     supervision = _supervision(top.section("supervision"))
     state = _state(top.section("state"), base, robot.name)
     events = _events(top.section("events"), base, state.dir)
+    metrics = _metrics(top.section("metrics"))
     top.done()
 
     _check_against_dbc(db, spec, signals, pairing, protocol, top)
@@ -572,6 +595,7 @@ def load_config(path: str | Path) -> RobotConfig:
         supervision=supervision,
         state=state,
         events=events,
+        metrics=metrics,
         database=db,
     )
 
@@ -874,7 +898,7 @@ def _state(s: _Section, base: Path, name: str) -> StateConfig:
 
 
 def _events(s: _Section, base: Path, state_dir: Path) -> EventsConfig:
-    s.expect("dir", "max_mb", "pre_s", "post_s", "rearm_s")
+    s.expect("dir", "max_mb", "pre_s", "post_s", "rearm_s", "journal")
     d = EventsConfig(dir=state_dir / "events")
     cfg = EventsConfig(
         dir=_directory(s, "dir", base, lambda: state_dir / "events"),
@@ -882,12 +906,48 @@ def _events(s: _Section, base: Path, state_dir: Path) -> EventsConfig:
         pre_s=s.number("pre_s", d.pre_s, allow_zero=True),
         post_s=s.number("post_s", d.post_s, allow_zero=True),
         rearm_s=s.number("rearm_s", d.rearm_s, allow_zero=True),
+        journal=s.choice("journal", JournalMode, d.journal),
     )
     if cfg.pre_s > 60 or cfg.post_s > 60:
         key = "pre_s" if cfg.pre_s > 60 else "post_s"
         raise s.error("expected event windows of at most 60 s", key)
     s.done()
     return cfg
+
+
+def _metrics(s: _Section) -> MetricsConfig:
+    s.expect("listen", "interval_s")
+    d = MetricsConfig()
+    listen = s.string("listen", None)
+    cfg = MetricsConfig(
+        listen=None if listen is None else _host_port(s, "listen", listen),
+        interval_s=s.number("interval_s", d.interval_s),
+    )
+    if not 0.05 <= cfg.interval_s <= 10.0:
+        raise s.error(f"expected 0.05 to 10 s, got {cfg.interval_s:g}", "interval_s")
+    s.done()
+    return cfg
+
+
+def _host_port(s: _Section, key: str, text: str) -> tuple[str, int]:
+    try:
+        host, port = parse_host_port(text)
+    except ValueError as exc:
+        raise s.error(str(exc), key) from None
+    if port == 0:
+        raise s.error(f"expected a port 1..65535, got {text!r}", key)
+    return host, port
+
+
+def parse_host_port(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[::1]:PORT`` for IPv6) of a listening socket; port 0 lets the OS pick
+    (the demo and tests; not in a robot's YAML). Raises ValueError."""
+    host, sep, port = text.rpartition(":")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f'expected "HOST:PORT" with a port 0..65535, got {text!r}')
+    return host, int(port)
 
 
 def _check_against_dbc(

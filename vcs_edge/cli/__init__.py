@@ -35,6 +35,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "sim_bridge",
     "plot",
     "state",
+    "top",
 )
 
 

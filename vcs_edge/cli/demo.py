@@ -19,6 +19,7 @@ import argparse
 import itertools
 import json
 import logging
+import math
 import os
 import sys
 import tempfile
@@ -84,6 +85,24 @@ def add_subparser(subparsers: Any) -> None:
         help="exit 2 when a warning says the run went wrong (a collision not detected, a stop "
         "before the contact, a learning that never finished)",
     )
+    parser.add_argument(
+        "--metrics",
+        metavar="HOST:PORT",
+        help="serve the daemon's Prometheus metrics there during the run (docs/daemon.md)",
+    )
+    parser.add_argument(
+        "--pace",
+        type=float,
+        metavar="X",
+        help="run the lock-step at X times real time (default: as fast as it goes)",
+    )
+    parser.add_argument(
+        "--hold",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="with --metrics: keep serving this long after the run (Ctrl-C ends it early)",
+    )
     parser.set_defaults(func=_demo)
 
 
@@ -130,8 +149,13 @@ def run_demo(
     rate_hz: float = 1000.0,
     out_dir: Path,
     emit: Emit,
+    metrics: tuple[str, int] | None = None,
+    pace: float | None = None,
+    hold_s: float = 0.0,
 ) -> DemoOutcome:
-    """The lock-step run; ``emit`` gets each timeline event as it happens."""
+    """The lock-step run; ``emit`` gets each timeline event as it happens. ``metrics``: serve
+    the daemon's endpoint there (an ``endpoint`` event gives its URL), for ``hold_s`` more after
+    the run; ``pace``: X times real time."""
     import can
 
     from vcs_edge.config import load_config
@@ -181,13 +205,35 @@ def run_demo(
         status_key = (protocol.status.frame_id, protocol.status.is_extended)
         plc_bus = bus(preserve_timestamps=True)
 
-        daemon = Daemon(config, daemon_bus.send, worker=IoWorker(threaded=False))
+        stop_id = protocol.stop.frame_id
+        stop_sent_at = -math.inf  # wall time (perf_counter) the last stop frame was sent
+
+        def send(msg: can.Message) -> None:
+            nonlocal stop_sent_at
+            daemon_bus.send(msg)
+            if msg.arbitration_id == stop_id:
+                stop_sent_at = time.perf_counter()
+
+        daemon = Daemon(config, send, worker=IoWorker(threaded=False))
         bridge = SimBridge(sim, config.codec(), protocol, controller_bus)
+        telemetry = None
+        if metrics is not None:
+            from vcs_edge.daemon.telemetry import Telemetry
+            from vcs_edge.metrics.exporter import Exporter
+
+            telemetry = Telemetry(daemon, Exporter(config.robot.name, metrics), 0.1)
+            stack.callback(telemetry.close)
 
         def pump(now: float) -> None:
+            # The daemon's time is simulated; the latencies are wall time around its calls.
             while (msg := daemon_bus.recv(0)) is not None:
+                received = time.perf_counter()
                 daemon.handle_message(msg, now)
+                if telemetry is not None:
+                    telemetry.iteration(received, time.perf_counter(), stop_sent_at)
             daemon.poll(now)
+            if telemetry is not None:
+                telemetry.iteration(None, time.perf_counter(), stop_sent_at)
 
         learning = set_done = False
         bias_generation: int | None = None
@@ -227,6 +273,16 @@ def run_demo(
                     )
 
         daemon.start(0.0)
+        if telemetry is not None:
+            telemetry.start(time.perf_counter())
+            host, _ = telemetry.exporter.listen
+            emit(
+                {
+                    "event": "endpoint",
+                    "t": 0.0,
+                    "url": f"http://{host}:{telemetry.exporter.port}/metrics",
+                }
+            )
         # The PLC asks for the learning through the bus, as a real one would.
         plc_bus.send(protocol.encode_command(Command(CommandCode.ADAPT_REQ, 0, counter=1)))
         pump(0.0)
@@ -235,10 +291,19 @@ def run_demo(
         n = round(duration * sim.rate_hz)
         end_after_stop = config.events.post_s + 2.0 * sim.period
         try:
-            _lock_step(n, bridge, sim, pump, plc, emit, protocol, end_after_stop)
+            _lock_step(n, bridge, sim, pump, plc, emit, protocol, end_after_stop, pace)
         except KeyboardInterrupt:
             outcome.interrupted = True
         daemon.shutdown(sim.t)
+        if telemetry is not None and not outcome.interrupted and hold_s > 0.0:
+            emit({"event": "hold", "t": round(sim.t, 6), "seconds": hold_s})
+            end = time.perf_counter() + hold_s
+            try:
+                while (wall := time.perf_counter()) < end:
+                    telemetry.iteration(None, wall, stop_sent_at)
+                    time.sleep(min(0.1, max(0.0, end - wall)))
+            except KeyboardInterrupt:
+                pass  # the run is complete: Ctrl-C only ends the hold
         outcome.learning = _learning(daemon, config)
         outcome.learning_finished = set_done
 
@@ -268,12 +333,19 @@ def _lock_step(
     emit: Emit,
     protocol: Any,
     end_after_stop: float,
+    pace: float | None = None,
 ) -> None:
-    """The cycles of the run: simulator, frames, daemon, stop frame, PLC, in that order."""
+    """The cycles of the run: simulator, frames, daemon, stop frame, PLC, in that order;
+    with ``pace``, each cycle waits for its time at ``pace`` times real time."""
     contact = False
+    wall0 = time.perf_counter()
     for _ in range(n):
         bridge.step()
         now = sim.t
+        if pace is not None:
+            ahead = wall0 + now / pace - time.perf_counter()
+            if ahead > 0.0:
+                time.sleep(ahead)
         pump(now)
         stop = bridge.receive(0.0)
         plc(now)
@@ -337,6 +409,10 @@ class _Timeline:
             )
         elif kind == "contact":
             text = "first contact: the arm touches the obstacle (simulator ground truth)"
+        elif kind == "endpoint":
+            text = f"metrics: {ev['url']}"
+        elif kind == "hold":
+            text = f"the run is over; metrics stay up for {ev['seconds']:g} s (Ctrl-C ends it)"
         elif kind == "stop":
             data = bytes.fromhex(ev["data"])
             hexed = " ".join(f"{b:02X}" for b in data)
@@ -355,6 +431,20 @@ def _demo(args: argparse.Namespace) -> int:
 
     if not args.rate > 0:
         raise ConfigError(f"--rate must be positive, got {args.rate}")
+    if args.pace is not None and not args.pace > 0:
+        raise ConfigError(f"--pace must be positive, got {args.pace}")
+    if not args.hold >= 0:
+        raise ConfigError(f"--hold must be at least 0, got {args.hold}")
+    if args.hold and not args.metrics:
+        raise ConfigError("--hold keeps the metrics endpoint up: it needs --metrics")
+    metrics = None
+    if args.metrics:
+        from vcs_edge.config import parse_host_port
+
+        try:
+            metrics = parse_host_port(args.metrics)
+        except ValueError as exc:
+            raise ConfigError(f"--metrics: {exc}") from None
     sc = lookup(args.scenario)
     out_dir = Path(args.out_dir)
     plot_out = Path(args.plot_out) if args.plot_out else out_dir / PLOT_NAME
@@ -380,6 +470,9 @@ def _demo(args: argparse.Namespace) -> int:
             rate_hz=args.rate,
             out_dir=out_dir,
             emit=timeline,
+            metrics=metrics,
+            pace=args.pace,
+            hold_s=args.hold,
         )
     plot_path: Path | None = None
     plot_note = ""

@@ -26,7 +26,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -34,10 +34,11 @@ from vcs_edge import __version__
 from vcs_edge.command_auth import freshness_file, load_key
 from vcs_edge.config import Mode, Reaction, RobotConfig
 from vcs_edge.daemon.events import EventRecorder, IoWorker
+from vcs_edge.daemon.journal import JournalEvents
 from vcs_edge.daemon.mute import MuteBudget
 from vcs_edge.daemon.reset_guard import ResetGuard
 from vcs_edge.daemon.states import Action, Input, transition
-from vcs_edge.daemon.store import StateStore
+from vcs_edge.daemon.store import Commissioning, StateStore
 from vcs_edge.daemon.supervisor import ErrorKind, ErrorRate, RateLimitedLog, classify_error_frame
 from vcs_edge.detector import Decision, Detector, DetectorState
 from vcs_edge.detector import SensitivityState as DetSensitivity
@@ -55,6 +56,9 @@ from vcs_edge.frames import (
 )
 from vcs_edge.learning import joint_learning
 from vcs_edge.pipeline import EventMerger, Pipeline, Step
+
+if TYPE_CHECKING:
+    from vcs_edge.daemon.telemetry import Margins
 
 log = logging.getLogger("vcs_edge.daemon")
 
@@ -132,6 +136,7 @@ class Daemon:
             else None
         )
         ev = config.events
+        self.journal = JournalEvents.from_config(config.robot.name, ev.journal)
         self.recorder = EventRecorder(
             ev.dir,
             n_joints=self.n_joints,
@@ -147,6 +152,7 @@ class Daemon:
                 "mode": config.mode.value,
             },
             worker=self.worker,
+            on_written=self.journal,
         )
         self._merger = EventMerger(ev.rearm_s)
         self._ratelog = RateLimitedLog(log, config.supervision.log_interval_s)
@@ -161,6 +167,14 @@ class Daemon:
         self._profiles: dict[int, DetectorState] = {}
         self._fresh = Detector(self.n_joints, config.detector).export_state()
         self.learning_interrupted: list[int] = []
+        self.commissioning: dict[int, Commissioning] = {}
+        """Per profile, its first learning: the reference of the wear alert (metrics)."""
+        self.samples = 0
+        """Paired samples, armed or not (the detector counts only those it tests)."""
+        self.metrics_error: str | None = None
+        """Why the metrics endpoint could not be served (the daemon runs without it)."""
+        self.margins: Margins | None = None
+        """Fed every decision's |R|/S_coll when the metrics endpoint is on (telemetry.py)."""
         self._armed = False
         self._last_sample_at = 0.0
         self._mute_until: float | None = None
@@ -230,6 +244,7 @@ class Daemon:
                 + len(report.errors)
             )
             self.counts["learning_interrupted"] += len(report.interrupted)
+            self.commissioning = self.store.load_commissioning(self.config.protocol.n_profiles)
         if self._freshness_error is not None:
             self.counts["freshness_corrupt"] += 1
             log.error("command freshness: %s", self._freshness_error)
@@ -397,6 +412,7 @@ class Daemon:
     def _on_step(self, step: Step, now: float) -> None:
         sample = step.sample
         d = step.decision
+        self.samples += 1
         if d is None or not d.rejected:
             # Rejected samples do not count as input: a run of them while armed ends in
             # FAULT_INPUT_LOSS after input_timeout_s, as a silence does.
@@ -446,6 +462,8 @@ class Daemon:
         # says for it); skip building the transition.
         if _SAMPLE_STATE[event] is not self.state:
             self._apply(event, now)
+        if d is not None and self.margins is not None:  # after the stop: never delays it
+            self.margins.add(d.ratio)
         self.recorder.add(step, self.state)
 
     def _on_command(self, msg: can.Message, now: float) -> None:
@@ -822,6 +840,7 @@ class Daemon:
             self.counts["collisions"] += 1
         else:
             kind = f"fault-{reason.name.lower().removeprefix('fault_')}" if reason else "fault"
+        self.counts[f"event_{kind}"] += 1
         meta: dict[str, Any] = {
             "reason": reason.name if reason else None,
             "state_before": before.name,
@@ -877,6 +896,17 @@ class Daemon:
             return
         wall = self._wall()
         self.worker.submit(lambda: store.save(profile, state, wall))
+        if (
+            profile not in self.commissioning
+            and state.bias_generation >= 1
+            and all(j.learned for j in state.joints)
+        ):
+            # The profile's first learning: the reference its wear is measured against.
+            self.commissioning[profile] = Commissioning(
+                tuple(j.coll_ident for j in state.joints), state.bias_generation, wall
+            )
+            records = dict(self.commissioning)
+            self.worker.submit(lambda: store.save_commissioning(records))
 
     # --- timers ----------------------------------------------------------------------------
 
@@ -1021,4 +1051,5 @@ class Daemon:
             f"send_failures={counts['send_failures']}"
             + (f" stop_pending={pending.reason.name}" if pending is not None else "")
             + (" bus=broken" if self.bus_broken else "")
+            + (" metrics=unavailable" if self.metrics_error is not None else "")
         )

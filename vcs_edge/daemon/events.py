@@ -11,7 +11,8 @@ Format (``EVENTS_DIR/<UTC time>-<seq>-<kind>.npz``, numpy's compressed npz):
 The pre-window (``events.pre_s``) is a ring of the last samples; the post-window
 (``events.post_s``) is collected after the trigger, and the file is written by the
 :class:`IoWorker` thread, so the stop frame never waits for disk. Retention: after each write
-the oldest files are deleted until the directory holds at most ``events.max_mb``.
+the oldest files are deleted until the directory holds at most ``events.max_mb``. Then the
+``on_written(path, meta)`` hook runs, in the worker too (the journal entry, :mod:`.journal`).
 """
 
 from __future__ import annotations
@@ -141,6 +142,7 @@ class EventRecorder:
         max_mb: float,
         base_meta: dict[str, Any],
         worker: IoWorker,
+        on_written: Callable[[Path, dict[str, Any]], None] | None = None,
     ) -> None:
         self.dir = Path(directory)
         self.n_joints = n_joints
@@ -149,6 +151,7 @@ class EventRecorder:
         self.max_bytes = int(max_mb * 1024 * 1024)
         self.base_meta = base_meta
         self.worker = worker
+        self.on_written = on_written
         # Bounded in rows (and so in bytes: a row holds 10 values per joint, at most 12 joints)
         # whatever the sample times do; the horizon runs on the placed time.
         self.max_rows = math.ceil(pre_s * MAX_RATE_HZ) + 1
@@ -260,6 +263,11 @@ class EventRecorder:
         self.written += 1
         log.info("event %s written (%d samples)", name, len(rows))
         self.deleted += enforce_retention(self.dir, self.max_bytes)
+        if self.on_written is not None:
+            try:  # the file is written: a failing hook must not count as a failed write
+                self.on_written(path, meta)
+            except Exception:
+                log.exception("event hook failed for %s", name)
         return path
 
 

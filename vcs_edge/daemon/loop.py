@@ -29,6 +29,7 @@ from __future__ import annotations
 import errno
 import gc
 import logging
+import math
 import signal
 import threading
 import time
@@ -43,7 +44,9 @@ from vcs_edge.daemon.core import Daemon
 from vcs_edge.daemon.events import IoWorker
 from vcs_edge.daemon.supervisor import Backoff
 from vcs_edge.daemon.systemd import Notifier, watchdog_interval
+from vcs_edge.daemon.telemetry import Telemetry
 from vcs_edge.errors import BusFault
+from vcs_edge.metrics.exporter import Exporter, MetricsError
 
 log = logging.getLogger("vcs_edge.daemon")
 
@@ -116,6 +119,14 @@ class DaemonLoop:
         self.reconnects = 0
         self.replaced = 0  # broken buses replaced without a receive failure
         self.iterations = 0
+        self._stop_id = self.daemon.protocol.stop.frame_id
+        self._stop_sent_at = -math.inf  # clock time the last stop frame was handed to the bus
+        self.telemetry: Telemetry | None = None
+        listen = config.metrics.listen
+        if listen is not None:
+            self.telemetry = Telemetry(
+                self.daemon, Exporter(config.robot.name, listen), config.metrics.interval_s
+            )
 
     # --- control ---------------------------------------------------------------------------
 
@@ -132,6 +143,8 @@ class DaemonLoop:
         if bus is None:
             raise can.CanError("bus not open")
         bus.send(msg, timeout=SEND_TIMEOUT_S)
+        if msg.arbitration_id == self._stop_id:
+            self._stop_sent_at = self._clock()
 
     # --- run -------------------------------------------------------------------------------
 
@@ -143,6 +156,8 @@ class DaemonLoop:
             now = self._clock()
             self.daemon.start(now)
             self.daemon.poll(now)
+            if self.telemetry is not None:
+                self._start_telemetry(now)
             # Long-lived start-up objects leave the collector's view: fewer, shorter GC pauses
             # on the stop path.
             gc.collect()
@@ -159,17 +174,37 @@ class DaemonLoop:
             self._loop()
             self.notifier.stopping("stopping: " + self.daemon.status_line())
             self.daemon.shutdown(self._clock())
+            if self.telemetry is not None:
+                self.telemetry.publish(self._clock())
             return 0
         finally:
+            if self.telemetry is not None:
+                self.telemetry.close()
             if self._bus is not None:
                 self._bus.shutdown()
                 self._bus = None
             restore()
 
+    def _start_telemetry(self, now: float) -> None:
+        """A monitoring add-on must not keep the robot unprotected: an endpoint that cannot be
+        served (a port in use) is an error in the log and the status line, and the daemon runs
+        without it (Prometheus sees the target down: VcsEdgeMonitorDown)."""
+        assert self.telemetry is not None
+        try:
+            self.telemetry.start(now)
+        except MetricsError as exc:
+            self.telemetry = None
+            self.daemon.metrics_error = str(exc)
+            self.daemon.counts["metrics_unavailable"] += 1
+            log.error("%s; running without the metrics endpoint", exc)
+            return
+        log.info("metrics on http://%s:%d/metrics", *self.telemetry.exporter.listen)
+
     def _loop(self) -> None:
         daemon = self.daemon
         clock = self._clock
         stop = self._stop
+        tele = self.telemetry
         while not stop.is_set():
             now = clock()
             deadline = daemon.next_deadline(now)
@@ -199,6 +234,14 @@ class DaemonLoop:
                 except Exception:
                     log.exception("error while handling an internal error")
             self.iterations += 1
+            if tele is not None:  # Telemetry.iteration, inlined: one append per frame
+                done = clock()
+                if msg is not None:
+                    tele.loop_latency.pending.append(done - now)
+                    if daemon.counts["stops_sent"] != tele.seen_stops:
+                        tele.stop_seen(now, self._stop_sent_at)
+                if done >= tele.next_publish:
+                    tele.publish(done)
             if daemon.bus_broken or self._reopen_at is not None or self._probation:
                 self._supervise_bus(now)
             self._housekeeping(now)
@@ -265,6 +308,8 @@ class DaemonLoop:
                     if now >= end:
                         break
                     self.daemon.poll(now)  # timers go on (mute limit; status attempts counted)
+                    if self.telemetry is not None:
+                        self.telemetry.iteration(None, now, self._stop_sent_at)
                     self._housekeeping(now)
                     self._stop.wait(min(0.05, end - now))
                 if self._stop.is_set():

@@ -42,6 +42,16 @@ MAX_FILE_BYTES = 256 * 1024
 BIAS_FIELDS = ("coll_bias", "coll0", "target", "coll_ident")
 
 
+@dataclass(frozen=True, slots=True)
+class Commissioning:
+    """A profile's first learning, kept as the reference of the wear alert (docs/daemon.md)."""
+
+    coll_ident: tuple[float, ...]
+    """Coll_ident per joint (A) when the profile first finished a learning."""
+    bias_generation: int
+    wall_time: float
+
+
 @dataclass
 class LoadReport:
     states: dict[int, DetectorState] = field(default_factory=dict)
@@ -131,6 +141,68 @@ class StateStore:
             "state": state.as_dict(),
         }
         return self._write(self.profile_path(profile), doc)
+
+    @property
+    def commissioning_path(self) -> Path:
+        return self.dir / "commissioning.json"
+
+    def save_commissioning(self, records: dict[int, Commissioning]) -> bool:
+        doc = {
+            "format": FORMAT,
+            "config_hash": self.config_hash,
+            "n_joints": self.n_joints,
+            "profiles": {
+                str(p): {
+                    "coll_ident": list(c.coll_ident),
+                    "bias_generation": c.bias_generation,
+                    "wall_time": c.wall_time,
+                }
+                for p, c in sorted(records.items())
+            },
+        }
+        return self._write(self.commissioning_path, doc)
+
+    def load_commissioning(self, n_profiles: int) -> dict[int, Commissioning]:
+        """The commissioning references; a file that breaks the schema is moved aside
+        (``.corrupt``), one of another config (``.<hash>.stale``): the next learning of each
+        profile is its new reference."""
+        path = self.commissioning_path
+        if not path.exists():
+            return {}
+        try:
+            doc = _read_json(path)
+            if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+                raise ValueError("not a vcs-edge commissioning file")
+            if doc.get("config_hash") != self.config_hash:
+                moved = _move_aside(path, f".{str(doc.get('config_hash'))[:16]}.stale")
+                log.warning("commissioning references of another config kept as %s", moved.name)
+                return {}
+            out: dict[int, Commissioning] = {}
+            profiles = doc["profiles"]
+            if not isinstance(profiles, dict):
+                raise ValueError("profiles is not an object")
+            for key, rec in profiles.items():
+                profile = int(key)
+                values = rec["coll_ident"]
+                if not 0 <= profile < n_profiles or not isinstance(values, list):
+                    raise ValueError(f"profile {key!r}")
+                if len(values) != self.n_joints or not all(
+                    isinstance(x, int | float)
+                    and not isinstance(x, bool)
+                    and 0.0 <= x <= self.coll_bias_max_a
+                    for x in values
+                ):
+                    raise ValueError(f"profile {key}: coll_ident {values!r}")
+                generation, wall = rec["bias_generation"], rec["wall_time"]
+                if not _is_int(generation) or not isinstance(wall, int | float):
+                    raise ValueError(f"profile {key}: bias_generation or wall_time")
+                out[profile] = Commissioning(tuple(map(float, values)), generation, float(wall))
+            return out
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            with contextlib.suppress(OSError):
+                moved = _move_aside(path, ".corrupt")
+                log.error("corrupt %s (%s); moved to %s", path, exc, moved.name)
+            return {}
 
     def save_active(self, profile: int) -> bool:
         return self._write(self.daemon_path, {"format": FORMAT, "active_profile": profile})
