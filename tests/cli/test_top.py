@@ -520,20 +520,33 @@ def test_top_in_tmux_against_the_demo() -> None:
         py = [sys.executable, "-m", "vcs_edge"]
         demo = [*py, "demo", "--metrics", f"127.0.0.1:{port}", "--pace", "1", "--hold", "30"]
         demo += ["--out-dir", str(out), "--no-plot"]
-        view = [*py, "top", "--url", f"http://127.0.0.1:{port}/metrics"]
-        view += ["--events-dir", str(out / "events"), "--interval", "0.25"]
+        # as the engineer runs it: the robot's YAML, its metrics.listen and events.dir (the
+        # demo writes its events to OUT/events); robot.name is the demo's, ns12
+        yaml_dir = Path(tmp) / "robot"
+        yaml_dir.mkdir()
+        robot = _config(yaml_dir, f'metrics:\n  listen: "127.0.0.1:{port}"\n')
+        text = robot.read_text().replace(str(yaml_dir / "events"), str(out / "events"))
+        robot.write_text(text)
+        view = [*py, "top", "--config", str(robot), "--interval", "0.25"]
         try:
             _tmux(sock, "-f", os.devnull, "new-session", "-d", "-s", "vcs", "-x", "160",
                   "-y", "50", "-n", "demo", "sleep 600")  # fmt: skip
             _tmux(sock, "set-option", "-g", "remain-on-exit", "on")  # keep a failed pane to read
+            # new windows of a session with no client attached start at default-size
+            _tmux(sock, "set-option", "-g", "default-size", "160x50")
+            # top's exit status goes to a file: tmux's own pane_dead_status is not always set
+            # (tmux 3.3a). The shell catches the Ctrl-C (a handler, not an ignore, so that top
+            # still gets it) and lives on to write the status.
+            status = Path(tmp) / "top.status"
+            shell = f"trap true INT; {shlex.join(view)}; echo $? > {shlex.quote(str(status))}"
             _tmux(sock, "respawn-pane", "-k", "-t", "vcs:demo", shlex.join(demo))
-            _tmux(sock, "new-window", "-d", "-t", "vcs:", "-n", "top", shlex.join(view))
-            _watch(sock)
+            _tmux(sock, "new-window", "-d", "-t", "vcs:", "-n", "top", shell)
+            _watch(sock, status)
         finally:
             subprocess.run(["tmux", "-S", str(sock), "kill-server"], capture_output=True)
 
 
-def _watch(sock: Path) -> None:
+def _watch(sock: Path, status: Path) -> None:
     def capture(window: str) -> str:
         return _tmux(sock, "capture-pane", "-p", "-t", f"vcs:{window}")
 
@@ -566,9 +579,9 @@ def _watch(sock: Path) -> None:
     assert collision_shown, "the collision (state and event) never appeared" + where
     # Ctrl-C ends the view cleanly: exit status 0.
     _tmux(sock, "send-keys", "-t", "vcs:top", "C-c")
-    for _ in range(50):
-        dead = _tmux(sock, "display", "-p", "-t", "vcs:top", "#{pane_dead} #{pane_dead_status}")
-        if dead.startswith("1"):
+    for _ in range(100):
+        if status.exists() and status.read_text().strip():
             break
         time.sleep(0.1)
-    assert dead.strip() == "1 0", f"top after Ctrl-C: {dead!r}" + where
+    code = status.read_text().strip() if status.exists() else "(no exit status)"
+    assert code == "0", f"top after Ctrl-C: exit {code}\n--- its pane:\n{capture('top')}" + where
