@@ -99,17 +99,33 @@ TEMPLATE_CYCLES = 1024  # a multiple of the counter modulus (64): the loop point
 ROBOT_RATE_HZ = 1000.0
 BUDGET_US = 1e6 / ROBOT_RATE_HZ
 
-TARGETS = {
-    "detector_step_6j_us": ("<=", 20.0),
-    "replay_csv_x_realtime": (">=", 50.0),  # stretch 100
-    "replay_candump_x_realtime": (">=", 20.0),
+TARGETS = {  # issue 14's (speed), and issue 6's where issue 14 keeps them
+    "detector_step_6j_us": ("<=", 5.0),
+    "detector_step_12j_us": ("<=", 10.0),
+    "replay_csv_x_realtime": (">=", 100.0),
+    "replay_csv_us_per_sample": ("<=", 1e6 / ROBOT_RATE_HZ / 100.0),  # the same, per sample
+    "replay_candump_x_realtime": (">=", 50.0),
     "latency_virtual_p99_us": ("<=", 1000.0),
     "sustained_max_frames_per_s": (">=", 1e6 / 111),  # a saturated 1 Mbit/s bus
-    "cpu_share_saturated_bus_pct": ("<=", 25.0),
+    "cpu_share_saturated_bus_pct": ("<=", 15.0),
     "rss_max_rate_mb": ("<=", 80.0),
     "rss_saturated_bus_mb": ("<=", 80.0),
 }
-STRETCH = {"replay_csv_x_realtime": 100.0}
+REFERENCE_BASELINE = {
+    # The baselines of the run in which issue 14 set its targets (bench/results/compute.json
+    # of 2026-12-13, 5133612). The host's speed varies several-fold from day to day; a figure
+    # times REFERENCE_BASELINE / this run's baseline (= ratio × reference) is the figure at that
+    # day's speed, and is what the "at ref." column judges. Only where the baseline is the same
+    # kind of work (Python loops for the Python path); numpy.loadtxt is C and tracks the
+    # interpreter's speed poorly, so the CSV replay is judged in µs per sample against the bare
+    # loop of the detector section instead (replay_csv_us_per_sample).
+    "detector_step_6j_us": 1.1605,
+    "detector_step_12j_us": 1.6964,
+    "replay_csv_us_per_sample": 1.1605,  # the 6-joint bare loop
+    "replay_candump_x_realtime": 55.17,
+    "cpu_share_saturated_bus_pct": 3.5,
+    "latency_virtual_p99_us": 11.39,
+}
 
 
 # ------------------------------------------------------------------ metric helpers (tested)
@@ -253,6 +269,9 @@ class Figure:
     target: str = ""
     met: bool | None = None
     note: str = ""
+    at_reference: float | None = None
+    """The figure at the speed of the run that set the targets (see REFERENCE_BASELINE)."""
+    met_at_reference: bool | None = None
 
     def finish(self) -> Figure:
         if self.baseline is not None and self.ratio is None:
@@ -260,14 +279,15 @@ class Figure:
         if self.key in TARGETS:
             op, limit = TARGETS[self.key]
             self.target = f"{op} {limit:,.4g}" if limit < 1e4 else f"{op} {limit:,.0f}"
-            self.met = self.measured <= limit if op == "<=" else self.measured >= limit
-            if self.key in STRETCH:
-                hit = self.measured >= STRETCH[self.key]
-                self.target += f" (stretch {STRETCH[self.key]:g})"
-                self.note = (self.note + "; " if self.note else "") + (
-                    "stretch met" if hit else "stretch missed"
-                )
+            self.met = _meets(self.measured, op, limit)
+            if self.key in REFERENCE_BASELINE and self.ratio is not None:
+                self.at_reference = self.ratio * REFERENCE_BASELINE[self.key]
+                self.met_at_reference = _meets(self.at_reference, op, limit)
         return self
+
+
+def _meets(value: float, op: str, limit: float) -> bool:
+    return value <= limit if op == "<=" else value >= limit
 
 
 @dataclass
@@ -303,18 +323,21 @@ def _fmt(v: float | None) -> str:
 
 def table(report: Report) -> list[str]:
     rows = [
-        "| figure | measured (median) | baseline | ratio | target | met? |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| figure | measured (median) | baseline | ratio | target | met? | at ref. speed |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for f in report.figures:
         met = "–" if f.met is None else ("met" if f.met else "**MISSED**")
+        ref = "–"
+        if f.at_reference is not None:
+            ref = f"{_fmt(f.at_reference)}: " + ("met" if f.met_at_reference else "**MISSED**")
         base = "–" if f.baseline is None else f"{_fmt(f.baseline)} {f.unit} ({f.baseline_label})"
         if f.baseline is None and f.baseline_label:
             base = f.baseline_label
         note = f" — {f.note}" if f.note else ""
         rows.append(
             f"| {f.label} | {_fmt(f.measured)} {f.unit} | {base} | {_fmt(f.ratio)} | "
-            f"{f.target or '–'} | {met}{note} |"
+            f"{f.target or '–'} | {met}{note} | {ref} |"
         )
     return rows
 
@@ -330,8 +353,12 @@ def _pure_step_us(n_joints: int, duration_s: float, repeats: int) -> float:
         f"print(statistics.median(_time_step(rows, {n_joints}) for _ in range({repeats})))"
     )
     out = subprocess.run(
-        [sys.executable, "-c", code], env={**os.environ, _build.PURE_ENV: "1"},
-        cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, check=True,
+        [sys.executable, "-c", code],
+        env={**os.environ, _build.PURE_ENV: "1"},
+        cwd=Path(__file__).resolve().parent.parent,
+        capture_output=True,
+        text=True,
+        check=True,
     )
     return float(out.stdout.split()[-1])
 
@@ -436,12 +463,18 @@ def write_candump(path: Path, duration_s: float) -> int:
     return n
 
 
-def _timed(fn: Callable[[], object], repeats: int) -> list[float]:
-    out = []
+def timed_side_by_side(fns: Sequence[Callable[[], object]], repeats: int) -> list[list[float]]:
+    """Each function's wall times, ``repeats`` each, measured in alternation (A B, B A, A B,
+    ...): a slow spell of the shared host, which can halve its speed for seconds, then falls on
+    a figure and its baseline alike instead of on one of them."""
+    out: list[list[float]] = [[] for _ in fns]
+    order = list(range(len(fns)))
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
+        for k in order:
+            t0 = time.perf_counter()
+            fns[k]()
+            out[k].append(time.perf_counter() - t0)
+        order.reverse()
     return out
 
 
@@ -474,8 +507,9 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
         def numpy_read() -> None:
             np.loadtxt(csv_path, delimiter=",", skiprows=1, usecols=cols, comments=None)
 
-        replay = _timed(_cli_replay(["replay", str(csv_path), "--json"]), repeats)
-        base = _timed(numpy_read, repeats)
+        replay, base = timed_side_by_side(
+            [_cli_replay(["replay", str(csv_path), "--json"]), numpy_read], repeats
+        )
         x = realtime_multiple(data_s, statistics.median(replay))
         bx = realtime_multiple(data_s, statistics.median(base))
         report.details["replay_csv"] = {
@@ -494,6 +528,20 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
                 "numpy.loadtxt alone",
             )
         )
+        from bench.detector_step import _rows, _time_floor
+
+        rows = _rows(6, duration_s)
+        floor = statistics.median(_time_floor(rows, 6) for _ in range(max(repeats, 3)))
+        report.add(
+            Figure(
+                "replay_csv_us_per_sample",
+                "CSV replay, per sample (parse + detect)",
+                "µs",
+                statistics.median(replay) / samples * 1e6,
+                floor,
+                "bare loop, same floats",
+            )
+        )
 
         log_path = Path(tmp) / "run.log"
         t0 = time.perf_counter()
@@ -505,10 +553,13 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
             for _ in can.LogReader(str(log_path)):
                 pass
 
-        replay = _timed(
-            _cli_replay(["replay", str(log_path), "--config", str(CONFIG), "--json"]), repeats
+        replay, base = timed_side_by_side(
+            [
+                _cli_replay(["replay", str(log_path), "--config", str(CONFIG), "--json"]),
+                reader_alone,
+            ],
+            repeats,
         )
-        base = _timed(reader_alone, repeats)
         x = realtime_multiple(data_s, statistics.median(replay))
         bx = realtime_multiple(data_s, statistics.median(base))
         report.details["replay_candump"] = {

@@ -85,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     duration = 4.0 if args.quick else 20.0
     repeats = 3 if args.quick else 7
     report: dict[str, object] = {"python": sys.version.split()[0]}
+    over_floor: dict[int, float] = {}
     for nj in (6, 12):
         rows = _rows(nj, duration)
         steps = [_time_step(rows, nj) for _ in range(repeats)]
@@ -92,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         step, floor = statistics.median(steps), statistics.median(floors)
         report[f"step_us_{nj}j"] = round(step, 2)
         report[f"floor_us_{nj}j"] = round(floor, 2)
+        over_floor[nj] = step / floor
         report[f"step_over_floor_{nj}j"] = round(step / floor, 1)
         report[f"realtime_x_1khz_{nj}j"] = round(1000.0 / step, 1)
     report["replay_csv_x_realtime_1khz_6j"] = round(_replay_speed(duration, repeats), 1)
@@ -100,8 +102,14 @@ def main(argv: list[str] | None = None) -> int:
     else:
         for key, value in report.items():
             print(f"{key:32s} {value}")
-        ok = report["step_us_6j"] <= 20.0  # type: ignore[operator]
-        print(f"target ≤ 20 µs per 6-joint step: {'met' if ok else 'MISSED'}")
+        from bench.compute import REFERENCE_BASELINE, TARGETS
+
+        for nj in (6, 12):  # issue 14's targets, at the speed of the day that set them
+            key = f"detector_step_{nj}j_us"
+            limit = TARGETS[key][1]
+            at_ref = over_floor[nj] * REFERENCE_BASELINE[key]
+            print(f"target ≤ {limit:g} µs per {nj}-joint step: {at_ref:.1f} µs at the reference "
+                  f"speed: {'met' if at_ref <= limit else 'MISSED'}")
     return 0
 
 

@@ -66,7 +66,7 @@ from vcs_edge.replay.state_file import load_state_file, save_state_file
 from vcs_edge.replay.tabular import (
     CollisionEvent,
     Columns,
-    iter_rows,
+    iter_chunks,
     open_table,
     replay_table,
     resolve,
@@ -202,9 +202,9 @@ def replay(path: Path, params: DetectorParams, *, adapt_at: float | None = None,
     events: list[CollisionEvent] = []
     decisions: list[Decision] = []
     replay_table(
-        name, detector, layout, iter_rows(name, layout, handle), adapt_at=adapt_at,
+        name, detector, layout, iter_chunks(name, layout, handle), adapt_at=adapt_at,
         rearm_s=rearm_s, on_event=events.append,
-        on_decision=(lambda _row, d: decisions.append(d)) if keep_trace else None,
+        on_decision=decisions.append if keep_trace else None,
     )
     exported = detector.export_state()
     if state:
@@ -240,10 +240,11 @@ def read_arrays(path: Path) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any],
     """t (N,), I and I_DM (N, n) of a tabular log, parsed by replay's own reader."""
     name = str(path)
     layout, handle = _open(name)
-    rows = list(iter_rows(name, layout, handle))
-    t = np.array([r.t for r in rows], dtype=float)
-    measured = np.array([r.measured for r in rows], dtype=float).reshape(len(rows), -1)
-    model = np.array([r.model for r in rows], dtype=float).reshape(len(rows), -1)
+    chunks = list(iter_chunks(name, layout, handle))
+    t = np.array([v for c in chunks for v in c.t], dtype=float)
+    n = layout.n_joints
+    measured = np.array([v for c in chunks for v in c.measured], dtype=float).reshape(-1, n)
+    model = np.array([v for c in chunks for v in c.model], dtype=float).reshape(-1, n)
     return t, measured, model
 
 

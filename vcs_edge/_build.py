@@ -27,11 +27,20 @@ COMPILED = (
     "vcs_edge.detector.filters",
     "vcs_edge.detector.model_error",
     "vcs_edge.detector.motion",
+    "vcs_edge.detector.ring",
     "vcs_edge.detector.sensitivity",
+    "vcs_edge.frames.codec",
+    "vcs_edge.frames.e2e",
+    "vcs_edge.frames.pairing",
+    "vcs_edge.frames.timebase",
+    "vcs_edge.pipeline",
+    "vcs_edge.replay.candump_line",
 )
-"""The modules compiled with mypyc: the per-sample kernel and the blocks it calls. The codec, the
-pairing and the pipeline compiled too (2525d3d) failed the HIL suite on SocketCAN frames (no
-collision stop, input-loss faults; not yet diagnosed), so they stay interpreted."""
+"""The modules compiled with mypyc: the per-sample kernel and the blocks it calls, the
+per-frame path (decode with its E2E check, pairing, time base, pipeline), and the candump
+line parser of CAN-log replay. The test
+tests/unit/detector/test_compiled_build.py compares both builds decision by decision, the
+per-frame path included; the HIL suite runs the compiled build on SocketCAN."""
 
 GROUP = "vcs_edge.detector._compiled"
 """mypyc's group name: its shared library is ``vcs_edge/detector/_compiled__mypyc*.so``."""
@@ -111,5 +120,5 @@ def install() -> None:
 def describe() -> str:
     """One line for ``vcs-edge --version`` and the benchmarks."""
     if IS_COMPILED:
-        return "detector compiled with mypyc"
-    return f"detector in pure Python: {REASON}"
+        return "detector and frame path compiled with mypyc"
+    return f"detector and frame path in pure Python: {REASON}"

@@ -79,6 +79,8 @@ class BusConfig:
     fd: bool = False
     data_bitrate: int | None = None
     options: tuple[tuple[str, Any], ...] = ()
+    receive_buffer_bytes: int | None = None
+    """SocketCAN only: the socket's SO_RCVBUF (None: the kernel's default, 278 frames)."""
 
     def bus_kwargs(self) -> dict[str, Any]:
         kwargs: dict[str, Any] = {"interface": self.interface, "channel": self.channel}
@@ -616,7 +618,9 @@ def _robot(s: _Section) -> RobotSection:
 
 
 def _bus(s: _Section) -> BusConfig:
-    s.expect("interface", "channel", "bitrate", "fd", "data_bitrate", "options")
+    s.expect(
+        "interface", "channel", "bitrate", "fd", "data_bitrate", "options", "receive_buffer_bytes"
+    )
     interface = s.string("interface")
     known = _can_interfaces()
     if known and interface not in known:
@@ -638,8 +642,20 @@ def _bus(s: _Section) -> BusConfig:
     for k in options:
         if k in ("interface", "channel", "bitrate", "fd", "data_bitrate", "can_filters"):
             raise s.error(f"set {k!r} as a bus key, not in options", f"options.{k}", at_key=True)
+    rcvbuf = s.integer("receive_buffer_bytes", None, lo=RECEIVE_BUFFER_MIN, hi=RECEIVE_BUFFER_MAX)
+    if rcvbuf is not None and interface != "socketcan":
+        raise s.error(
+            f"sets a SocketCAN socket's SO_RCVBUF; interface {interface!r} has none",
+            "receive_buffer_bytes", at_key=True,
+        )
     s.done()
-    return BusConfig(interface, channel, bitrate, fd, data_bitrate, tuple(sorted(options.items())))
+    return BusConfig(
+        interface, channel, bitrate, fd, data_bitrate, tuple(sorted(options.items())), rcvbuf
+    )
+
+
+RECEIVE_BUFFER_MIN = 4096
+RECEIVE_BUFFER_MAX = 2**30
 
 
 def _can_interfaces() -> frozenset[str]:
@@ -1072,5 +1088,8 @@ def override_bus(
         config.bus.fd,
         config.bus.data_bitrate,
         config.bus.options,
+        # another interface than the file's has no SocketCAN socket to size
+        config.bus.receive_buffer_bytes if (interface or config.bus.interface) == "socketcan"
+        else None,
     )
     return dataclasses.replace(config, bus=bus)

@@ -26,7 +26,15 @@ import can
 
 from vcs_edge.detector import Decision, Detector, DetectorParams, MotionState
 from vcs_edge.detector.events import EventMerger
-from vcs_edge.frames import Codec, FrameRejected, Pairer, PairingConfig, RejectReason, Sample
+from vcs_edge.frames import (
+    Codec,
+    FramePart,
+    FrameRejected,
+    Pairer,
+    PairingConfig,
+    RejectReason,
+    Sample,
+)
 from vcs_edge.frames.timebase import TimeBase
 
 
@@ -123,10 +131,29 @@ class Pipeline:
         try:
             part = self.codec.decode(msg)
         except FrameRejected as exc:
-            self.rejected[exc.reason] += 1
-            self.rejected_total += 1
-            self.last_reject = exc
+            self._reject(exc)
             return None
+        return self._pair(part, rx)
+
+    def feed_frame(
+        self, frame_id: int, is_extended: bool, data: bytes | bytearray, t: float
+    ) -> Step | None:
+        """:meth:`feed` of a classic data frame given by its fields, stamped ``t`` (a log
+        replay's, which builds no :class:`can.Message`; ``rx`` is ``None``)."""
+        self.frames += 1
+        try:
+            part = self.codec.decode_frame(frame_id, is_extended, data, t)
+        except FrameRejected as exc:
+            self._reject(exc)
+            return None
+        return self._pair(part, None)
+
+    def _reject(self, exc: FrameRejected) -> None:
+        self.rejected[exc.reason] += 1
+        self.rejected_total += 1
+        self.last_reject = exc
+
+    def _pair(self, part: FramePart, rx: float | None) -> Step | None:
         pairer = self.pairer
         sample = pairer.push(part)
         if pairer.last_reject is not self._pairer_reject:  # a held frame was dropped

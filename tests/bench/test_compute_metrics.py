@@ -83,16 +83,35 @@ def test_frame_limit_of_a_1_mbit_bus() -> None:
 
 
 def test_figure_flags_met_and_missed_targets() -> None:
-    ok = c.Figure("detector_step_6j_us", "step", "µs", 12.0, 2.0, "floor").finish()
-    assert ok.met is True and ok.ratio == 6.0 and ok.target == "<= 20"
+    ok = c.Figure("detector_step_6j_us", "step", "µs", 4.0, 2.0, "floor").finish()
+    assert ok.met is True and ok.ratio == 2.0 and ok.target == "<= 5"
     missed = c.Figure("replay_csv_x_realtime", "csv", "×", 40.0, 400.0, "numpy").finish()
-    assert missed.met is False and missed.ratio == 0.1
-    assert "stretch missed" in missed.note
+    assert missed.met is False and missed.ratio == 0.1 and missed.at_reference is None
     rows = c.table(c.Report(figures=[missed]))
     assert "**MISSED**" in rows[-1]
 
 
+def test_a_figure_at_the_reference_speed_is_its_ratio_times_the_reference_baseline() -> None:
+    # a slow day: the bare loop takes 3 µs; the step's 9 µs is 3 floors, 3.48 µs at the speed
+    # of the day the targets were set (floor 1.16 µs): met there, missed here
+    f = c.Figure("detector_step_6j_us", "step", "µs", 9.0, 3.0, "floor").finish()
+    assert f.met is False
+    assert f.at_reference == pytest.approx(3.0 * c.REFERENCE_BASELINE["detector_step_6j_us"])
+    assert f.met_at_reference is True
+    assert "3.48: met" in c.table(c.Report(figures=[f]))[-1]
+    g = c.Figure("replay_candump_x_realtime", "log", "×", 10.0, 20.0, "reader").finish()
+    assert g.at_reference == pytest.approx(0.5 * 55.17) and g.met_at_reference is False
+
+
 # ------------------------------------------------------------------ RSS
+
+
+def test_side_by_side_timing_alternates_the_order_of_each_round() -> None:
+    calls: list[str] = []
+    a_b = [lambda: calls.append("a"), lambda: calls.append("b")]
+    times = c.timed_side_by_side(a_b, 3)
+    assert calls == ["a", "b", "b", "a", "a", "b"]
+    assert [len(t) for t in times] == [3, 3] and all(x >= 0 for t in times for x in t)
 
 
 def test_parse_vm_rss_reads_kilobytes_as_bytes() -> None:

@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import can
 import pytest
 from cantools.database.can import Database
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vcs_edge.errors import ConfigError, FrameError
 from vcs_edge.frames import (
     Codec,
     CodecSpec,
+    FramePart,
     FrameRejected,
     Pairer,
     PairingConfig,
@@ -236,6 +240,44 @@ def test_rejections(codec6: Codec) -> None:
     assert reject(codec6, error) is RejectReason.NOT_DATA_FRAME
     fd = can.Message(arbitration_id=0x100, is_fd=True, data=data, **std)
     assert reject(codec6, fd) is RejectReason.NOT_DATA_FRAME
+
+
+def _outcome(decode: Callable[[], object]) -> object:
+    """The part's fields, or the rejection's reason and text."""
+    try:
+        part = decode()
+    except FrameRejected as exc:
+        return ("rejected", exc.reason, exc.frame_id, str(exc))
+    assert isinstance(part, FramePart)
+    return dataclasses.astuple(part)
+
+
+_CURRENT_IDS = (0x100, 0x101, 0x110, 0x111)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    frame_id=st.sampled_from((*_CURRENT_IDS, 0x102, 0x7FF, 0x1FFFFFFF)),
+    is_extended=st.booleans(),
+    data=st.binary(max_size=8),
+    valid=st.booleans(),
+    t=st.floats(0.0, 1e10),
+)
+def test_decode_frame_from_fields_equals_decode_of_the_message(
+    codec6: Codec, frame_id: int, is_extended: bool, data: bytes, valid: bool, t: float
+) -> None:
+    """The replay's Message-free path (decode_frame) gives what decode gives the classic data
+    frame: the same part, or the same rejection with the same text."""
+    payload = bytearray(data)
+    if valid and frame_id in _CURRENT_IDS and not is_extended:
+        payload = bytearray(data.ljust(8, b"\0"))  # a frame of the right length, sealed
+        codec6.seal(frame_id, payload)
+    msg = can.Message(
+        timestamp=t, arbitration_id=frame_id, is_extended_id=is_extended, data=payload
+    )
+    assert _outcome(lambda: codec6.decode_frame(frame_id, is_extended, payload, t)) == _outcome(
+        lambda: codec6.decode(msg)
+    )
 
 
 def sealed(codec: Codec, frame_id: int, data: bytes) -> can.Message:

@@ -464,6 +464,50 @@ def test_overflowing_socket_buffer_drops_newest_frames(
     )
 
 
+def test_the_daemons_bus_gets_the_configured_receive_buffer(
+    can_iface: CanIface, open_bus, tmp_path: Path, hil_report: HilReport
+) -> None:
+    """bus.receive_buffer_bytes: the daemon's own open_bus sizes its CAN_RAW socket, and the
+    socket then holds as many more frames unread as the buffer is larger than the default."""
+    from vcs_edge.config import load_config
+    from vcs_edge.daemon.loop import open_bus as daemon_open_bus
+
+    yaml = (Path(__file__).parent / "configs" / "hil-ns12.yaml").read_text()
+    yaml = yaml.replace("  channel: vcan0\n", f"  channel: {can_iface.name}\n"
+                        "  receive_buffer_bytes: 1048576\n", 1)
+    dbc = Path(__file__).resolve().parents[2] / "configs" / "vcs_edge.dbc"
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.replace("../../../configs/vcs_edge.dbc", str(dbc)))
+    config = load_config(path)
+    assert config.bus.receive_buffer_bytes == 1 << 20
+    ident = FLOOD_ID + 5
+    filters = [{"can_id": ident, "can_mask": 0x7FF, "extended": False}]
+    default = open_bus(can_filters=filters)
+    default_rcvbuf = default.socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    sized = daemon_open_bus(config, filters)
+    try:
+        granted = sized.socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        if can_iface.admin:  # SO_RCVBUFFORCE: past net.core.rmem_max
+            assert granted == 2 << 20
+        else:
+            assert granted > default_rcvbuf
+        sent = 8000
+        subprocess.run(cangen(can_iface.name, ident, sent), check=True, timeout=120)
+        kept_default = [counter(m) for m in drain(default, idle=0.5)]
+        kept = [counter(m) for m in drain(sized, idle=0.5)]
+    finally:
+        sized.shutdown()
+    assert kept == list(range(len(kept))) and kept_default == list(range(len(kept_default)))
+    assert len(kept) >= 0.8 * len(kept_default) * granted / default_rcvbuf
+    hil_report.add(
+        "daemon_receive_buffer",
+        len(kept),
+        f"the daemon's bus with receive_buffer_bytes 1 MiB (SO_RCVBUF {granted} B) kept "
+        f"{len(kept)} of {sent} unread frames; the default ({default_rcvbuf} B) "
+        f"{len(kept_default)}",
+    )
+
+
 SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)
 
 

@@ -102,32 +102,19 @@ def test_the_event_ring_stays_bounded_under_a_stepped_clock(rig):
     assert recorder._ring.maxlen == recorder.max_rows == math.ceil(0.2 * 10_000) + 1
 
 
-class _Rejecting:
-    """The daemon's detector, fed a time it must reject once ``on`` (a sample the detector
-    refuses, whatever the cause: the run of them is what the daemon must see)."""
-
-    def __init__(self, detector) -> None:
-        self.detector = detector
-        self.on = False
-
-    def __getattr__(self, name):
-        return getattr(self.detector, name)
-
-    def step_values(self, t, measured, model, adapt, cycle_start):
-        t = math.nan if self.on else t
-        return self.detector.step_values(t, measured, model, adapt, cycle_start)
-
-
 def test_a_run_of_rejected_samples_while_armed_is_an_input_fault_with_a_stop(rig):
+    """A run of samples the detector refuses, whatever the cause, is what the daemon must see.
+    Here the detector's last sample time is moved far ahead, so it refuses every later time as
+    not increasing (the pipeline's own detector: in the compiled build the pipeline takes a
+    Detector and nothing else, so it cannot be wrapped)."""
     warm(rig)
-    pipeline = rig.daemon.pipeline
-    proxy = _Rejecting(pipeline.detector)
-    pipeline.detector = proxy
-    proxy.on = True
+    detector = rig.daemon.pipeline.detector
+    before = detector.counters.rejected
+    detector._t_last = 1e12
     rig.run(0.04)  # input_timeout_s = 0.05
     assert rig.daemon.state is DaemonState.MONITORING
     rig.run(0.02)
     assert rig.daemon.state is DaemonState.FAULT
     stops = rig.stops()
     assert stops and rig.protocol.decode_stop(stops[0]).reason is StopReason.FAULT_INPUT_LOSS
-    assert proxy.detector.counters.rejected >= 50
+    assert detector.counters.rejected - before >= 50

@@ -25,7 +25,7 @@ from vcs_edge.config import load_config
 from vcs_edge.daemon.core import Daemon
 from vcs_edge.detector import Decision, Detector
 from vcs_edge.replay.canlog import iter_can_log, replay_can_log
-from vcs_edge.replay.tabular import Columns, iter_rows, open_table, replay_table, resolve
+from vcs_edge.replay.tabular import Columns, iter_chunks, open_table, replay_table, resolve
 
 SCENARIO = "paper-left-right-eos"
 
@@ -63,8 +63,8 @@ def streams(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Decision
         layout = resolve(Columns(), header, str(csv))
         table: list[Decision] = []
         replay_table(str(csv), Detector(n, config.detector), layout,
-                     iter_rows(str(csv), layout, handle), adapt_at=0.0,
-                     on_decision=lambda row, d: table.append(d))
+                     iter_chunks(str(csv), layout, handle), adapt_at=0.0,
+                     on_decision=table.append)
 
         demo: list[Decision] = []
         original = Daemon._on_step  # the daemon's seam: the pipeline itself may be compiled

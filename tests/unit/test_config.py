@@ -297,3 +297,29 @@ def test_check_config_exits_2_on_a_bounded_load_error(tmp_path, capsys):
     path = write(tmp_path, "colour: " + "[" * 20_000 + "]" * 20_000 + "\n")
     assert main(["check-config", str(path)]) == 2
     assert "nested too deep" in capsys.readouterr().err
+
+
+SOCKETCAN_HEAD = HEAD.replace("interface: virtual", "interface: socketcan")
+
+
+def test_receive_buffer_is_a_socketcan_setting(tmp_path):
+    body = "  receive_buffer_bytes: 1048576\n"
+    head = SOCKETCAN_HEAD.replace("  channel: x\n", "  channel: x\n" + body)
+    config = load_config(write(tmp_path, "", head))
+    assert config.bus.receive_buffer_bytes == 1048576
+    assert load_config(write(tmp_path, "", SOCKETCAN_HEAD)).bus.receive_buffer_bytes is None
+    err = error(tmp_path, "", HEAD.replace("  channel: x\n", "  channel: x\n" + body))
+    assert err.key == "bus.receive_buffer_bytes" and err.line == 6
+    assert "SO_RCVBUF" in str(err) and "'virtual'" in str(err)
+    for bad in ("100", "true", "2.5", str(2**31)):
+        err = error(tmp_path, "", head.replace("1048576", bad))
+        assert err.key == "bus.receive_buffer_bytes" and "4096" in str(err), bad
+
+
+def test_an_interface_override_drops_the_receive_buffer(tmp_path):
+    from vcs_edge.config import override_bus
+
+    head = SOCKETCAN_HEAD.replace("  channel: x\n", "  channel: x\n  receive_buffer_bytes: 65536\n")
+    config = load_config(write(tmp_path, "", head))
+    assert override_bus(config, interface="virtual").bus.receive_buffer_bytes is None
+    assert override_bus(config, channel="vcan1").bus.receive_buffer_bytes == 65536

@@ -242,3 +242,32 @@ def test_unknown_yaml_key_names_file_line_and_key(
     line = bad.splitlines().index("  bogus_gain: 3") + 1
     msg = _error(capsys, ["replay", str(EXAMPLE), "--config", str(path)])
     assert f"{path}:{line}:" in msg and "detector.bogus_gain" in msg
+
+
+@pytest.mark.parametrize(
+    ("cell", "column", "words"),
+    [("nan", 0, "the time is missing"), ("abc", 1, "'abc' is not a number"),
+     ("0.05", 0, "does not increase")],
+)
+def test_the_rows_before_a_bad_one_are_replayed_and_the_error_names_its_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, cell: str, column: int, words: str
+) -> None:
+    """Chunks of 7 rows (numpy's fast path, and row by row where numpy refuses a chunk): the
+    samples before the bad row reach the detector, then the error names the bad row's line."""
+    from vcs_edge.detector import Detector
+    from vcs_edge.errors import InputError
+    from vcs_edge.replay import tabular
+
+    monkeypatch.setattr(tabular, "CHUNK_ROWS", 7)
+    rows = [[f"{k * 0.01:.2f}", "1.0", "1.0"] for k in range(40)]
+    rows[17][column] = cell  # line 19: the header is line 1
+    path = write_csv(tmp_path / "x.csv", ["t", "i_1", "idm_1"], rows)
+    header, handle = tabular.open_table(str(path))
+    layout = tabular.resolve(tabular.Columns(), header, str(path))
+    seen: list[float] = []
+    with pytest.raises(InputError) as info:
+        tabular.replay_table(str(path), Detector(1), layout,
+                             tabular.iter_chunks(str(path), layout, handle),
+                             on_decision=lambda d: seen.append(d.t))
+    assert words in str(info.value) and info.value.row == 19
+    assert seen == [k * 0.01 for k in range(17)]

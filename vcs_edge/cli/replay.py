@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_table(
     args: argparse.Namespace, params: DetectorParams, config: Any, on_event: Any
 ) -> Any:
-    from vcs_edge.replay.tabular import Columns, iter_rows, open_table, replay_table, resolve
+    from vcs_edge.replay.tabular import Columns, iter_chunks, open_table, replay_table, resolve
 
     columns = Columns(
         time=args.time_column,
@@ -177,7 +177,7 @@ def _run_table(
     except BaseException:
         handle.close()
         raise
-    rows = iter_rows(args.file, layout, handle)
+    chunks = iter_chunks(args.file, layout, handle)
     if config is not None and config.n_joints != layout.n_joints:
         handle.close()
         raise InputError(
@@ -192,7 +192,7 @@ def _run_table(
             args.file,
             detector,
             layout,
-            rows,
+            chunks,
             adapt_at=args.adapt_at,
             rearm_s=args.rearm,
             on_event=on_event,

@@ -31,6 +31,7 @@ import gc
 import logging
 import math
 import signal
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -42,6 +43,7 @@ import can
 from vcs_edge.config import RobotConfig
 from vcs_edge.daemon.core import Daemon
 from vcs_edge.daemon.events import IoWorker
+from vcs_edge.daemon.socket_buffer import size_receive_buffer
 from vcs_edge.daemon.supervisor import Backoff
 from vcs_edge.daemon.systemd import Notifier, watchdog_interval
 from vcs_edge.daemon.telemetry import Telemetry
@@ -66,9 +68,27 @@ def receive_filters(config: RobotConfig) -> list[Any]:
 
 def open_bus(config: RobotConfig, filters: list[Any]) -> can.BusABC:
     try:
-        return can.Bus(ignore_config=True, can_filters=filters, **config.bus.bus_kwargs())
+        bus = can.Bus(ignore_config=True, can_filters=filters, **config.bus.bus_kwargs())
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
         raise BusFault(bus_open_error(config.bus.interface, config.bus.channel, exc)) from exc
+    requested = config.bus.receive_buffer_bytes
+    sock = getattr(bus, "socket", None)
+    if requested is not None and isinstance(sock, socket.socket):
+        try:
+            granted, met = size_receive_buffer(sock, requested)
+        except OSError as exc:
+            bus.shutdown()
+            raise BusFault(f"cannot set the receive buffer of {config.bus.channel}: {exc}") from exc
+        if met:
+            log.info("receive buffer of %s: %d B (asked %d B)", config.bus.channel, granted,
+                     requested)
+        else:
+            log.warning(
+                "receive buffer of %s: %d B, less than the %d B asked: net.core.rmem_max caps it "
+                "(raise it with sysctl, or give the service CAP_NET_ADMIN)",
+                config.bus.channel, granted, requested,
+            )
+    return bus
 
 
 def bus_open_error(interface: str, channel: str, exc: BaseException) -> str:

@@ -9,10 +9,9 @@ test, and the *change* channel on the change of R over ``residue_change_s``.
 
 from __future__ import annotations
 
-from collections import deque
-
 from vcs_edge.detector.model_error import ModelErrorEstimator
 from vcs_edge.detector.params import DetectorParams
+from vcs_edge.detector.ring import Ring3
 from vcs_edge.detector.sensitivity import BiasEstimator
 
 
@@ -24,8 +23,8 @@ class Channel:
             p.ts_s, p.delta, p.steady_window_s, p.unsteady_buffer_s
         )
         self.bias = BiasEstimator(coll_bias0, p.tau_a_s, p.confirm_s, p.ident_margin)
-        # (t, |x|, steady) not yet seen by the m̂err block (D1)
-        self.delay: deque[tuple[float, float, bool]] = deque()
+        # (t, |x|, 1.0 if steady else 0.0) not yet seen by the m̂err block (D1)
+        self.delay = Ring3()
 
     def reset_chain(self) -> None:
         """Forget the signal history; the learned bias is kept."""
@@ -33,22 +32,29 @@ class Channel:
         self.delay.clear()
 
     def m_err(
-        self, t: float, abs_x: float, steady: bool, horizon: float, freeze: tuple[float, float]
+        self,
+        t: float,
+        abs_x: float,
+        steady: bool,
+        horizon: float,
+        freeze_start: float,
+        freeze_end: float,
     ) -> float:
         """Feed ``|x|`` to the delay line and return m̂err of the delayed samples (eqs. 7–11).
 
-        Delayed samples with ``freeze[0] <= t < freeze[1]`` are not learned (D7).
+        Delayed samples with ``freeze_start <= t < freeze_end`` are not learned (D7).
         """
         dq = self.delay
-        dq.append((t, abs_x, steady))
+        dq.push(t, abs_x, 1.0 if steady else 0.0)
         estimator = self.estimator
-        start, end = freeze
-        while dq[0][0] <= horizon:
-            ts, d_abs, d_steady = dq.popleft()
-            if ts < start or ts >= end:
-                estimator.ingest(ts, d_abs, d_steady)
-            if not dq:
+        while dq.size:
+            oldest = dq.at(0)
+            ts = oldest.a
+            if ts > horizon:
                 break
+            if ts < freeze_start or ts >= freeze_end:
+                estimator.ingest(ts, oldest.b, oldest.c != 0.0)
+            dq.pop()
         return estimator.estimate
 
     def applied_bias(self, floor: float, guard: bool) -> float:

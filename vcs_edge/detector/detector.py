@@ -20,15 +20,15 @@ arrays, so the two paths give bitwise-identical results.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from vcs_edge.detector.channel import Channel
 from vcs_edge.detector.filters import CascadeLowPass, section_gain, section_omega
 from vcs_edge.detector.motion import IMPULSE, MOVING, STEADY, MotionMonitor, MotionState
 from vcs_edge.detector.params import DEFAULT, BiasGuard, DetectorParams, LevelTest
+from vcs_edge.detector.ring import Ring3
 from vcs_edge.detector.sensitivity import (
     SensitivityState,
     Service,
@@ -45,12 +45,12 @@ from vcs_edge.detector.values import (
 if TYPE_CHECKING:
     import numpy.typing as npt
 
-MAX_JOINTS = 12
-MAX_ABS_CURRENT_A = 1.0e4
+MAX_JOINTS: Final = 12
+MAX_ABS_CURRENT_A: Final = 1.0e4
 """A larger |current| is not a drive's: the sample is rejected (it would overflow the filters)."""
 
-
-_LEARNING = (SensitivityState.INIT, SensitivityState.LEARNING)
+_INIT: Final = SensitivityState.INIT
+_LEARNING: Final = SensitivityState.LEARNING
 
 
 def _ratio(x: float, threshold: float) -> float:
@@ -92,7 +92,7 @@ class _Joint:
         self.level = Channel(p, coll_bias0)
         self.change = Channel(p, coll_bias0) if p.residue_change_s > 0.0 else None
         # (t, R, I_DM) of the tested samples of the last residue_change_s (D16)
-        self.history: deque[tuple[float, float, float]] = deque()
+        self.history = Ring3()
         self.reset_chain()
 
     @property
@@ -137,6 +137,22 @@ class Detector:
         self._gain_r = 0.0
         self._guard = params.bias_guard is BiasGuard.COMMITTED_IDENT
         self._level_always = params.level_test is LevelTest.ALWAYS
+        # The parameters the kernel reads per sample, as plain attributes (in the compiled build,
+        # native fields of this object rather than attribute lookups on a dataclass).
+        self._max_gap_s = params.max_gap_s
+        self._warmup_s = params.warmup_s
+        self._noise_tau_s = params.noise_tau_s
+        self._steady_didm = params.steady_didm_aps
+        self._steady_ddidm = params.steady_ddidm_aps2
+        self._sync_ratio = params.moving_sync_ratio
+        self._alpha = params.alpha
+        self._delay = params.estimator_delay_s
+        self._filtered = params.residue_filtered
+        self._steady_only = params.noise_steady_only
+        self._freeze_hold = params.freeze_hold_s
+        self._freeze_max = params.freeze_max_s
+        self._change_s = params.residue_change_s
+        self._change_k = params.change_model_k
         self._last_dt = -1.0
         self._gain = 0.0
         self._noise_w = 0.0
@@ -185,7 +201,7 @@ class Detector:
 
     def export_state(self) -> DetectorState:
         """The learned sensitivity. During a learning, the one applied before it started."""
-        if self.sensitivity in (SensitivityState.INIT, SensitivityState.LEARNING):
+        if self.sensitivity is _INIT or self.sensitivity is _LEARNING:
             assert self._pre_learning is not None
             return self._pre_learning
         return self._snapshot()
@@ -276,51 +292,57 @@ class Detector:
     def _step(
         self,
         t: float,
-        measured: Sequence[float],
-        model: Sequence[float],
+        measured_in: Sequence[float],
+        model_in: Sequence[float],
         adapt_request: bool,
         cycle_start: bool,
     ) -> Decision:
         n = self.n_joints
+        # Lists: the compiled build indexes them natively.
+        measured: list[float] = (
+            measured_in if isinstance(measured_in, list) else list(measured_in)
+        )
+        model: list[float] = model_in if isinstance(model_in, list) else list(model_in)
         # Bad input never enters the state.
         if len(measured) != n or len(model) != n or not -math.inf < t < math.inf:
             return self._reject(t)
         # NaN fails both comparisons; inf and absurd values fail the bound.
-        for v in measured:
+        for j in range(n):
+            v = measured[j]
             if not -MAX_ABS_CURRENT_A <= v <= MAX_ABS_CURRENT_A:
                 return self._reject(t)
-        for v in model:
+            v = model[j]
             if not -MAX_ABS_CURRENT_A <= v <= MAX_ABS_CURRENT_A:
                 return self._reject(t)
         t_last = self._t_last
         if t_last is not None and t <= t_last:
             return self._reject(t)
         self._samples += 1
-        p = self.params
         joints = self._joints
 
         # Start, gap (a documented rule: restart the chain, keep the learning) or normal step.
         start = t_last is None
-        if not start and t - t_last > p.max_gap_s:  # type: ignore[operator]
+        if t_last is not None and t - t_last > self._max_gap_s:
             self._gaps += 1
             start = True
-        if start:
-            for j, joint in enumerate(joints):
+        if start or t_last is None:
+            for j in range(n):
+                joint = joints[j]
                 joint.reset_chain()
                 joint.filt_i.reset(measured[j])
                 joint.filt_m.reset(model[j])
                 if joint.filt_r is not None:
                     joint.filt_r.reset(measured[j] - model[j])
-            self._warm_until = t + p.warmup_s
+            self._warm_until = t + self._warmup_s
             dt = 0.0
             inv_dt = 0.0
         else:
-            dt = t - t_last  # type: ignore[operator]
+            dt = t - t_last
             if dt != self._last_dt:
                 self._last_dt = dt
                 self._gain = section_gain(self._omega, dt)
                 self._gain_r = section_gain(self._omega_r, dt)
-                self._noise_w = 1.0 - math.exp(-dt / p.noise_tau_s)
+                self._noise_w = 1.0 - math.exp(-dt / self._noise_tau_s)
                 self._inv_dt = 1.0 / dt
             inv_dt = self._inv_dt
         self._t_last = t
@@ -331,22 +353,21 @@ class Detector:
         gain = self._gain
         gain_r = self._gain_r
         noise_w = self._noise_w
-        steady_didm = p.steady_didm_aps
-        steady_ddidm = p.steady_ddidm_aps2
-        sync_ratio = p.moving_sync_ratio
-        alpha = p.alpha
-        delay = p.estimator_delay_s
-        filtered = p.residue_filtered
+        steady_didm = self._steady_didm
+        steady_ddidm = self._steady_ddidm
+        sync_ratio = self._sync_ratio
+        alpha = self._alpha
+        delay = self._delay
+        filtered = self._filtered
         guard = self._guard
-        steady_only = p.noise_steady_only
+        steady_only = self._steady_only
 
         floor = self._floor
-        freeze_hold = p.freeze_hold_s
-        freeze_max = p.freeze_max_s
+        freeze_hold = self._freeze_hold
+        freeze_max = self._freeze_max
         horizon = t - delay
-        change_s = p.residue_change_s
-        change_horizon = t - change_s
-        change_k = p.change_model_k
+        change_horizon = t - self._change_s
+        change_k = self._change_k
         learn_bias = not warming
         residues: list[float] = []
         motions: list[MotionState] = []
@@ -360,7 +381,7 @@ class Detector:
         s_changes: list[float] = []
         change_biases: list[float] = []
         level_always = self._level_always
-        learning = self.sensitivity in _LEARNING
+        learning = self.sensitivity is _INIT or self.sensitivity is _LEARNING
         for j in range(n):
             joint = joints[j]
             # 1. pre-processing and residue
@@ -391,16 +412,16 @@ class Detector:
             if change is not None:
                 # D16: the change of R since the last tested sample at least change_s ago
                 hist = joint.history
-                while len(hist) > 1 and hist[1][0] <= change_horizon:
-                    hist.popleft()
-                if hist:
-                    _, r_ref, m_ref = hist[0]
-                    dr = r_c - r_ref
-                    dm = m_f - m_ref
+                while hist.size > 1 and hist.at(1).a <= change_horizon:
+                    hist.pop()
+                if hist.size:
+                    ref = hist.at(0)
+                    dr = r_c - ref.b
+                    dm = m_f - ref.c
                 else:
                     dr = dm = 0.0
-                if state is not MOVING or not hist:
-                    hist.append((t, r_c, m_f))
+                if state is not MOVING or not hist.size:
+                    hist.push(t, r_c, m_f)
                 abs_dr = dr if dr >= 0.0 else -dr
             frozen = joint.frozen
             if not (frozen or start) and (
@@ -410,12 +431,13 @@ class Detector:
             # 3. m̂err from the residue delayed by estimator_delay_s (D1), the bias-estimation
             # block (eqs. 12–16; its parallel test is "defined as in (3)", so it too skips
             # MOVING) and the thresholds (eqs. 4 and 17)
-            freeze = (joint.freeze_start, joint.freeze_end)
+            freeze_start = joint.freeze_start
+            freeze_end = joint.freeze_end
             steady = state is STEADY
             learn = learn_bias and not frozen and state is not MOVING
             tested = not warming and state is not MOVING  # §3.2: no test in MOVING
             level = joint.level
-            m_err = level.m_err(t, abs_r, steady, horizon, freeze)
+            m_err = level.m_err(t, abs_r, steady, horizon, freeze_start, freeze_end)
             s_ident = level.bias.update(t, dt, abs_r, m_err, learn)
             b = level.applied_bias(floor[j], guard)
             if guard and learning:
@@ -432,7 +454,9 @@ class Detector:
             ratio = _ratio(abs_r, s_coll) if level_on else 0.0
             if change is not None:
                 # the change of the model's own current, a share of which is model error (D16)
-                m_err_c = change.m_err(t, abs_dr, steady, horizon, freeze) + change_k * (
+                m_err_c = change.m_err(
+                    t, abs_dr, steady, horizon, freeze_start, freeze_end
+                ) + change_k * (
                     dm if dm >= 0.0 else -dm
                 )
                 change.bias.update(t, dt, abs_dr, m_err_c, learn)
@@ -467,7 +491,9 @@ class Detector:
             elif joint.relearning and t - joint.freeze_last >= freeze_hold:
                 joint.relearning = False
 
-        decision = Decision(
+        # tuple.__new__ rather than Decision(...): a named tuple's own __new__ is a Python
+        # function, an interpreted frame per sample in the compiled build.
+        decision: Decision = tuple.__new__(Decision, (
             t,
             tuple(collision),
             tuple(residues),
@@ -484,7 +510,7 @@ class Detector:
             tuple(s_changes),
             tuple(change_biases),
             tuple(ratios),
-        )
+        ))
         self._last = decision
         return decision
 

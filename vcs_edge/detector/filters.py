@@ -17,7 +17,6 @@ sample rate.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 
 def section_omega(cutoff_hz: float, order: int) -> float:
@@ -31,61 +30,62 @@ def section_gain(omega: float, dt: float) -> float:
 
 
 class CascadeLowPass:
-    """One channel of the cascade. ``states[0]`` is the input, ``states[k]`` section k's output."""
+    """One channel of the cascade: ``output`` and the last update's changes of the last two
+    sections, from which the derivatives are taken."""
 
-    __slots__ = ("omega", "order", "prev", "states", "update")
+    __slots__ = ("d_last", "d_next_to_last", "omega", "order", "output", "states", "y1")
 
     def __init__(self, cutoff_hz: float, order: int) -> None:
         self.order = order
         self.omega = section_omega(cutoff_hz, order)
-        self.states: list[float] = [0.0] * (order + 1)
-        self.prev: list[float] = [0.0] * (order + 1)  # the states before the last update
-        # update(x, gain) -> output. Order 2, the default, is unrolled: it is the detector's
-        # hottest line.
-        self.update: Callable[[float, float], float] = (
-            self._update2 if order == 2 else self._update_n
-        )
+        # Order 2, the default, keeps its first section in ``y1`` and its second in ``output``,
+        # native floats in the compiled build (it is the detector's hottest code). Other orders
+        # keep ``states``: [0] the input, [k] section k's output (empty for order 2).
+        self.states: list[float] = [] if order == 2 else [0.0] * (order + 1)
+        self.y1 = 0.0
+        self.output = 0.0
+        self.d_last = 0.0  # Δy_N of the last update
+        self.d_next_to_last = 0.0  # Δy_{N−1} (of the input for order 1, unused)
 
     def reset(self, value: float) -> None:
         """Start at rest on ``value`` (no start-up transient from zero)."""
-        for k in range(self.order + 1):
+        for k in range(len(self.states)):
             self.states[k] = value
-            self.prev[k] = value
+        self.y1 = value
+        self.output = value
+        self.d_last = value - value
+        self.d_next_to_last = value - value
 
-    def _update_n(self, x: float, gain: float) -> float:
+    def update(self, x: float, gain: float) -> float:
+        """One sample of input ``x``; returns the output."""
+        if self.order == 2:
+            y1 = self.y1
+            y2 = self.output
+            n1 = y1 + gain * (x - y1)
+            n2 = y2 + gain * (n1 - y2)
+            self.y1 = n1
+            self.output = n2
+            self.d_next_to_last = n1 - y1
+            self.d_last = n2 - y2
+            return n2
         s = self.states
-        self.prev[:] = s
+        n = self.order
+        before_next_to_last = s[n - 1]
+        before_last = s[n]
         s[0] = x
-        for k in range(1, self.order + 1):
+        for k in range(1, n + 1):
             s[k] += gain * (s[k - 1] - s[k])
-        return s[self.order]
-
-    def _update2(self, x: float, gain: float) -> float:
-        s = self.states
-        p = self.prev
-        y1 = p[1] = s[1]
-        y2 = p[2] = s[2]
-        s[0] = x
-        y1 += gain * (x - y1)
-        y2 += gain * (y1 - y2)
-        s[1] = y1
-        s[2] = y2
-        return y2
-
-    @property
-    def output(self) -> float:
-        return self.states[self.order]
+        self.output = s[n]
+        self.d_next_to_last = s[n - 1] - before_next_to_last
+        self.d_last = s[n] - before_last
+        return s[n]
 
     def derivative(self, inv_dt: float) -> float:
         """Mean slope of the output over the last interval (``inv_dt`` = 1/dt; 0 at a start)."""
-        n = self.order
-        return (self.states[n] - self.prev[n]) * inv_dt
+        return self.d_last * inv_dt
 
     def second_derivative(self, inv_dt: float) -> float:
         """Mean second derivative over the last interval; 0 for order 1 (it would need dx/dt)."""
-        n = self.order
-        if n < 2:
+        if self.order < 2:
             return 0.0
-        s = self.states
-        p = self.prev
-        return self.omega * ((s[n - 1] - p[n - 1]) - (s[n] - p[n])) * inv_dt
+        return self.omega * (self.d_next_to_last - self.d_last) * inv_dt

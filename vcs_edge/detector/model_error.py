@@ -20,7 +20,8 @@ buffer holds the last ``buffer_s`` seconds of the unsteady interval (inf: the wh
 from __future__ import annotations
 
 import math
-from collections import deque
+
+from vcs_edge.detector.ring import Ring3
 
 
 class ModelErrorEstimator:
@@ -51,7 +52,7 @@ class ModelErrorEstimator:
         self.window_s = window_s
         self.buffer_s = buffer_s
         # (t, err_us, (ERR_us − err_us)²) of the unsteady samples inside the buffer (eqs. 10–11)
-        self.buffer: deque[tuple[float, float, float]] = deque()
+        self.buffer = Ring3()
         self.reset()
 
     def reset(self) -> None:
@@ -114,18 +115,21 @@ class ModelErrorEstimator:
             err = self.err_us
             buf = self.buffer
             horizon = t - self.buffer_s
-            while buf and buf[0][0] <= horizon:  # the oldest samples leave the buffer
-                _, old_err, old_sq = buf.popleft()
+            while buf.size:  # the oldest samples leave the buffer
+                oldest = buf.at(0)
+                if oldest.a > horizon:
+                    break
                 self.n_us -= 1
-                self.sum_us -= old_err
-                self.sum_us_sq -= old_sq
+                self.sum_us -= oldest.b
+                self.sum_us_sq -= oldest.c
+                buf.pop()
             self.n_us += 1
             self.sum_us += err
             mean_err = self.sum_us / self.n_us  # eq. 11: ERR_us over the buffer
             dev = mean_err - err
             sq = dev * dev
             self.sum_us_sq += sq
-            buf.append((t, err, sq))
+            buf.push(t, err, sq)
             var = self.sum_us_sq / self.n_us
             est_err = mean_err + 3.0 * math.sqrt(var if var > 0.0 else 0.0)  # eq. 10
             self.estimate = self.delta * est_err + (1.0 - self.delta) * self.err_us  # eq. 9

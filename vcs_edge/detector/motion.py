@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import math
 from enum import Enum
+from typing import Final
 
 # σ of a Gaussian is 1.2533 × its mean absolute deviation.
-_MAD_TO_SIGMA = math.sqrt(math.pi / 2.0)
+_MAD_TO_SIGMA: Final = math.sqrt(math.pi / 2.0)
 
 
 class MotionState(Enum):
@@ -39,13 +40,14 @@ class MotionState(Enum):
 
 
 STATES = tuple(MotionState)
-# Enum members looked up on the class cost a descriptor call each; the hot path uses these.
-STEADY = MotionState.STEADY
-MOVING = MotionState.MOVING
-REVERSING = MotionState.REVERSING
-REVERSING_DM = MotionState.REVERSING_DM
-IMPULSE = MotionState.IMPULSE
-_INF = math.inf
+# Enum members looked up on the class cost a descriptor call each; the hot path uses these
+# (Final: the compiled build reads them from C statics, not the module's dict).
+STEADY: Final = MotionState.STEADY
+MOVING: Final = MotionState.MOVING
+REVERSING: Final = MotionState.REVERSING
+REVERSING_DM: Final = MotionState.REVERSING_DM
+IMPULSE: Final = MotionState.IMPULSE
+_INF: Final = math.inf
 
 
 def classify(

@@ -36,7 +36,7 @@ from cantools.database.can import Database, Message, Signal
 
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames._dbc import near_matches, raw_bounds
-from vcs_edge.frames.e2e import CRC_SIGNAL, DATA_ID_ATTRIBUTE, crc_function
+from vcs_edge.frames.e2e import CRC_SIGNAL, DATA_ID_ATTRIBUTE, FrameCrc
 from vcs_edge.frames.rejects import FrameRejected, RejectReason
 from vcs_edge.frames.spec import MAX_JOINTS, CodecSpec, SignalRef
 
@@ -114,13 +114,59 @@ class FramePart:
 # (signal name, factor, offset): amperes = raw * factor + offset, factor/offset fold the DBC
 # scaling and the spec scale into one multiply-add.
 _Linear = tuple[str, float, float]
-# The same with the signal's position in the plan's unpacked values instead of its name.
-_Indexed = tuple[int, float, float]
-_Unpack = Callable[[bytes | bytearray], list[Any]]
 
 
-def precompiled_unpacker(message: Message, names: Sequence[str]) -> _Unpack | None:
-    """A function ``payload -> [raw value of each of names]``, derived from the DBC signal
+class _Unpacker:
+    """``values(payload)``: the raw value of each of a plan's signals, in its order."""
+
+    def values(self, data: bytearray) -> list[Any]:
+        raise NotImplementedError
+
+    def __call__(self, data: bytes | bytearray) -> list[Any]:
+        return self.values(bytearray(data))
+
+
+class _Field:
+    """A little-endian integer signal: its raw value in payload integer ``v`` (see
+    :func:`precompiled_unpacker`)."""
+
+    __slots__ = ("mask", "shift", "sign")
+
+    def __init__(self, shift: int, mask: int, sign: int) -> None:
+        self.shift = shift
+        self.mask = mask
+        self.sign = sign
+
+
+class _PrecompiledUnpacker(_Unpacker):
+    __slots__ = ("fields",)
+
+    def __init__(self, fields: list[_Field]) -> None:
+        self.fields = fields
+
+    def values(self, data: bytearray) -> list[int]:
+        # Signed: a payload with its top bit set is a negative integer instead of one above
+        # 2**63, whose bits are the same for >> and & (Python's >> sign-extends); it stays a
+        # machine-sized integer in the compiled build.
+        v = int.from_bytes(data, "little", signed=True)
+        return [((v >> f.shift & f.mask) ^ f.sign) - f.sign for f in self.fields]
+
+
+class _CantoolsUnpacker(_Unpacker):
+    __slots__ = ("decode", "keys")
+
+    def __init__(self, message: Message, names: Sequence[str]) -> None:
+        self.decode: Callable[..., Any] = message.decode_simple  # takes a bytearray too
+        self.keys = tuple(names)
+
+    def values(self, data: bytearray) -> list[Any]:
+        # scaling=False: raw values, range-checked exactly against precomputed raw bounds.
+        raw = self.decode(data, False, False)
+        return [raw[k] for k in self.keys]
+
+
+def precompiled_unpacker(message: Message, names: Sequence[str]) -> _Unpacker | None:
+    """An unpacker ``payload -> [raw value of each of names]``, derived from the DBC signal
     definitions, equal to ``message.decode_simple(payload, False, False)`` for those signals on
     a payload of ``message.length`` bytes; ``None`` when a signal is not a little-endian integer
     signal within the message (then use cantools).
@@ -141,32 +187,35 @@ def precompiled_unpacker(message: Message, names: Sequence[str]) -> _Unpack | No
         ):
             return None
         sign = 1 << (sig.length - 1) if sig.is_signed else 0
-        fields.append((sig.start, (1 << sig.length) - 1, sign))
-    spec = tuple(fields)
-    from_bytes = int.from_bytes
-
-    def unpack(data: bytes | bytearray) -> list[Any]:
-        v = from_bytes(data, "little")
-        return [((v >> shift & mask) ^ sign) - sign for shift, mask, sign in spec]
-
-    return unpack
+        fields.append(_Field(sig.start, (1 << sig.length) - 1, sign))
+    return _PrecompiledUnpacker(fields)
 
 
-def _cantools_unpacker(message: Message, names: Sequence[str]) -> _Unpack:
-    decode: Callable[..., Any] = message.decode_simple  # takes a bytearray too
-    keys = tuple(names)
+class _Scaled:
+    """A value of a plan: ``raw[index] * factor + offset`` (see ``_Linear``)."""
 
-    def unpack(data: bytes | bytearray) -> list[Any]:
-        # scaling=False: raw values, range-checked exactly against precomputed raw bounds.
-        raw = decode(data, False, False)
-        return [raw[k] for k in keys]
+    __slots__ = ("factor", "index", "offset")
 
-    return unpack
+    def __init__(self, index: int, factor: float, offset: float) -> None:
+        self.index = index
+        self.factor = factor
+        self.offset = offset
+
+
+class _Check:
+    """A range check of a plan: ``lo <= raw[index] <= hi``."""
+
+    __slots__ = ("hi", "index", "lo")
+
+    def __init__(self, index: int, lo: float, hi: float) -> None:
+        self.index = index
+        self.lo = lo
+        self.hi = hi
 
 
 class _Plan:
-    """Precompiled decode plan for one CAN ID (plain class with slots: attribute access is on the
-    per-frame path)."""
+    """Precompiled decode plan for one CAN ID (plain classes with slots throughout: native
+    objects in the compiled build, and attribute access is on the per-frame path)."""
 
     __slots__ = (
         "armed",
@@ -206,7 +255,7 @@ class _Plan:
         # (data ID, CRC byte) of an E2E-protected message: its CRC rule, precomputed
         self.crc_byte = -1 if e2e is None else e2e[1]
         self.crc_data_id = 0 if e2e is None else e2e[0]
-        self.crc = None if e2e is None else crc_function(e2e[0], e2e[1], message.length)
+        self.crc = None if e2e is None else FrameCrc(e2e[0], e2e[1], message.length)
         self.message = message
         self.frame_id = message.frame_id
         self.is_fd = bool(message.is_fd)
@@ -219,25 +268,25 @@ class _Plan:
         self.names = tuple(names)
         pos = {name: i for i, name in enumerate(names)}
 
-        def indexed(lin: _Linear) -> _Indexed:
-            return (pos[lin[0]], lin[1], lin[2])
+        def scaled(lin: _Linear) -> _Scaled:
+            return _Scaled(pos[lin[0]], lin[1], lin[2])
 
-        self.measured = tuple(indexed(lin) for lin in measured)
-        self.feedforward = tuple(indexed(lin) for lin in feedforward)
-        self.counter = None if counter is None else pos[counter]
-        self.armed = None if armed is None else indexed(armed)
-        self.cycle_start = None if cycle_start is None else indexed(cycle_start)
+        self.measured = [scaled(lin) for lin in measured]
+        self.feedforward = [scaled(lin) for lin in feedforward]
+        self.counter = -1 if counter is None else pos[counter]
+        self.armed = None if armed is None else scaled(armed)
+        self.cycle_start = None if cycle_start is None else scaled(cycle_start)
         fast = precompiled_unpacker(message, names) if precompile else None
         self.precompiled = fast is not None
-        self.unpack: _Unpack = fast if fast is not None else _cantools_unpacker(message, names)
+        self.unpack: _Unpacker = fast if fast is not None else _CantoolsUnpacker(message, names)
         checks = []
         for name in checked:
             signal = message.get_signal_by_name(name)
             lo, hi = raw_bounds(signal)
             if self.precompiled and _bit_range_within(signal, lo, hi):
                 continue  # no raw value of this width can be out of range
-            checks.append((pos[name], lo, hi))
-        self.checks = tuple(checks)
+            checks.append(_Check(pos[name], lo, hi))
+        self.checks = checks
 
 
 def _bit_range_within(signal: Signal, lo: float, hi: float) -> bool:
@@ -289,7 +338,7 @@ class Codec:
         if plan is None:
             raise KeyError(f"frame 0x{frame_id:X} is not a current frame of this codec")
         if plan.crc is not None:
-            data[plan.crc_byte] = plan.crc(data)
+            data[plan.crc_byte] = plan.crc.of(data)
 
     def decode(self, msg: can.Message) -> FramePart:
         """Decode one received frame. Raises :class:`FrameRejected` (a ``FrameError``) with a
@@ -301,43 +350,21 @@ class Codec:
             raise FrameRejected(RejectReason.UNKNOWN_ID, fid, "no message with this ID in the spec")
         if msg.is_remote_frame or msg.is_error_frame or msg.is_fd != plan.is_fd:
             raise FrameRejected(RejectReason.NOT_DATA_FRAME, fid, _frame_kind(msg))
-        data = msg.data
-        if len(data) != plan.length:
+        return _decode(plan, fid, msg.data, msg.timestamp)
+
+    def decode_frame(
+        self, frame_id: int, is_extended: bool, data: bytes | bytearray, t: float
+    ) -> FramePart:
+        """:meth:`decode` of a classic data frame given by its fields (a log replay's, which
+        builds no :class:`can.Message`): the same part, or the same rejection."""
+        plan = self._plans.get(frame_id | _EXTENDED if is_extended else frame_id)
+        if plan is None:
             raise FrameRejected(
-                RejectReason.WRONG_DLC, fid, f"{len(data)} bytes, {plan.length} expected"
+                RejectReason.UNKNOWN_ID, frame_id, "no message with this ID in the spec"
             )
-        crc = plan.crc
-        if crc is not None and data[plan.crc_byte] != crc(data):
-            raise FrameRejected(
-                RejectReason.BAD_CRC,
-                fid,
-                f"{plan.message.name}: CRC 0x{data[plan.crc_byte]:02X}, expected 0x{crc(data):02X}",
-            )
-        try:
-            raw = plan.unpack(data)
-        except (cantools.database.DecodeError, ValueError) as exc:
-            raise FrameRejected(RejectReason.DECODE_FAILED, fid, str(exc)) from exc
-        for i, lo, hi in plan.checks:
-            if not lo <= raw[i] <= hi:  # also refuses NaN of float signals
-                raise FrameRejected(
-                    RejectReason.OUT_OF_RANGE,
-                    fid,
-                    f"{plan.message.name}.{plan.names[i]} raw {raw[i]}",
-                )
-        counter = plan.counter
-        armed = plan.armed
-        cycle_start = plan.cycle_start
-        return FramePart(
-            plan.slot,
-            msg.timestamp,
-            None if counter is None else raw[counter],
-            tuple([raw[i] * f + o for i, f, o in plan.measured]),
-            tuple([raw[i] * f + o for i, f, o in plan.feedforward]),
-            None if armed is None else raw[armed[0]] * armed[1] + armed[2] != 0,
-            None
-            if cycle_start is None
-            else raw[cycle_start[0]] * cycle_start[1] + cycle_start[2] != 0,
-        )
+        if plan.is_fd:
+            raise FrameRejected(RejectReason.NOT_DATA_FRAME, frame_id, _CLASSIC_FOR_FD)
+        return _decode(plan, frame_id, data, t)
 
     def encode_cycle(
         self,
@@ -360,27 +387,25 @@ class Codec:
         for plan, slot in zip(self._plan_by_slot, self.layout.slots, strict=True):
             values: dict[str, float] = {s.name: _neutral(s) for s in plan.message.signals}
             names = plan.names
-            for (i, factor, offset), j in zip(plan.measured, slot.measured_joints, strict=True):
-                values[names[i]] = _to_physical(plan.message, names[i], measured[j], factor, offset)
-            for (i, factor, offset), j in zip(
-                plan.feedforward, slot.feedforward_joints, strict=True
-            ):
-                values[names[i]] = _to_physical(
-                    plan.message, names[i], feedforward[j], factor, offset
-                )
-            if plan.counter is not None:
+            for m, j in zip(plan.measured, slot.measured_joints, strict=True):
+                name = names[m.index]
+                values[name] = _to_physical(plan.message, name, measured[j], m.factor, m.offset)
+            for m, j in zip(plan.feedforward, slot.feedforward_joints, strict=True):
+                name = names[m.index]
+                values[name] = _to_physical(plan.message, name, feedforward[j], m.factor, m.offset)
+            if plan.counter >= 0:
                 assert self.layout.counter_modulus is not None
                 values[names[plan.counter]] = counter % self.layout.counter_modulus
             for ref, flag in ((plan.armed, armed), (plan.cycle_start, cycle_start)):
                 if ref is not None:
-                    name = names[ref[0]]
+                    name = names[ref.index]
                     values[name] = _flag_physical(plan.message.get_signal_by_name(name), flag)
             try:
                 data = bytearray(plan.message.encode(values, scaling=True, strict=True))
             except (cantools.database.EncodeError, ValueError, KeyError) as exc:
                 raise ValueError(f"cannot encode {plan.message.name}: {exc}") from exc
             if plan.crc is not None:
-                data[plan.crc_byte] = plan.crc(data)
+                data[plan.crc_byte] = plan.crc.of(data)
             out.append(
                 can.Message(
                     timestamp=t,
@@ -393,12 +418,90 @@ class Codec:
         return out
 
 
+def _decode(plan: _Plan, fid: int, data: bytes | bytearray, t: float) -> FramePart:
+    """The part of a data frame of the plan's kind (classic or FD, checked by the caller)."""
+    payload = data if isinstance(data, bytearray) else bytearray(data)  # python-can's is one
+    if len(payload) != plan.length:
+        raise FrameRejected(
+            RejectReason.WRONG_DLC, fid, f"{len(payload)} bytes, {plan.length} expected"
+        )
+    crc = plan.crc
+    if crc is not None and payload[plan.crc_byte] != crc.of(payload):
+        raise FrameRejected(
+            RejectReason.BAD_CRC,
+            fid,
+            f"{plan.message.name}: CRC 0x{payload[plan.crc_byte]:02X}, "
+            f"expected 0x{crc.of(payload):02X}",
+        )
+    unpack = plan.unpack
+    if isinstance(unpack, _PrecompiledUnpacker):
+        return _part_of_integers(plan, fid, unpack.values(payload), t)
+    try:
+        raw = unpack.values(payload)
+    except (cantools.database.DecodeError, ValueError) as exc:
+        raise FrameRejected(RejectReason.DECODE_FAILED, fid, str(exc)) from exc
+    return _part_of_values(plan, fid, raw, t)
+
+
+# The two below are one rule: _part_of_values for cantools' raw values (int or float), and the
+# same with the values typed int, which the compiled build runs as machine arithmetic (it saves
+# a third of a frame's decoding time).
+
+
+def _part_of_values(plan: _Plan, fid: int, raw: list[Any], t: float) -> FramePart:
+    for check in plan.checks:
+        value = raw[check.index]
+        if not check.lo <= value <= check.hi:  # also refuses NaN of float signals
+            raise _out_of_range(plan, fid, check, value)
+    armed = plan.armed
+    cycle_start = plan.cycle_start
+    return FramePart(
+        plan.slot,
+        t,
+        None if plan.counter < 0 else raw[plan.counter],
+        tuple([raw[m.index] * m.factor + m.offset for m in plan.measured]),
+        tuple([raw[m.index] * m.factor + m.offset for m in plan.feedforward]),
+        None if armed is None else raw[armed.index] * armed.factor + armed.offset != 0,
+        None
+        if cycle_start is None
+        else raw[cycle_start.index] * cycle_start.factor + cycle_start.offset != 0,
+    )
+
+
+def _part_of_integers(plan: _Plan, fid: int, raw: list[int], t: float) -> FramePart:
+    for check in plan.checks:
+        value = raw[check.index]
+        if not check.lo <= value <= check.hi:
+            raise _out_of_range(plan, fid, check, value)
+    armed = plan.armed
+    cycle_start = plan.cycle_start
+    return FramePart(
+        plan.slot,
+        t,
+        None if plan.counter < 0 else raw[plan.counter],
+        tuple([raw[m.index] * m.factor + m.offset for m in plan.measured]),
+        tuple([raw[m.index] * m.factor + m.offset for m in plan.feedforward]),
+        None if armed is None else raw[armed.index] * armed.factor + armed.offset != 0,
+        None
+        if cycle_start is None
+        else raw[cycle_start.index] * cycle_start.factor + cycle_start.offset != 0,
+    )
+
+
+def _out_of_range(plan: _Plan, fid: int, check: _Check, value: object) -> FrameRejected:
+    name = plan.names[check.index]
+    return FrameRejected(RejectReason.OUT_OF_RANGE, fid, f"{plan.message.name}.{name} raw {value}")
+
+
+_CLASSIC_FOR_FD = "classic frame for CAN FD"
+
+
 def _frame_kind(msg: can.Message) -> str:
     if msg.is_error_frame:
         return "error frame"
     if msg.is_remote_frame:
         return "remote frame"
-    return "CAN FD frame for a classic CAN message" if msg.is_fd else "classic frame for CAN FD"
+    return "CAN FD frame for a classic CAN message" if msg.is_fd else _CLASSIC_FOR_FD
 
 
 def _neutral(signal: Signal) -> float:

@@ -19,7 +19,8 @@ applied once over the whole sequence; it is not claimed bit-exact to any AUTOSAR
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
+from typing import Final
 
 
 def _table(poly: int) -> tuple[int, ...]:
@@ -33,6 +34,7 @@ def _table(poly: int) -> tuple[int, ...]:
 
 
 _J1850 = _table(0x1D)
+_J1850_BYTES: Final = bytes(_J1850)
 
 
 def crc8_sae_j1850(data: Iterable[int], *, init: int = 0xFF, xor_out: int = 0xFF) -> int:
@@ -51,20 +53,28 @@ def e2e_crc(data_id: int, payload: bytes | bytearray, crc_byte: int) -> int:
     )
 
 
-def crc_function(data_id: int, crc_byte: int, length: int) -> Callable[[bytes | bytearray], int]:
+class FrameCrc:
     """``e2e_crc(data_id, payload, crc_byte)`` for payloads of ``length`` bytes, with the data
-    ID's part precomputed (one per current frame on the daemon's hot path)."""
-    table = _J1850
-    start = table[table[0xFF ^ (data_id & 0xFF)] ^ (data_id >> 8)]
-    positions = tuple(i for i in range(length) if i != crc_byte)
+    ID's part precomputed (one per current frame on the daemon's hot path). A class over a
+    ``bytes`` table, not a closure over a tuple: compiled, its loop indexes bytes natively."""
 
-    def crc(payload: bytes | bytearray) -> int:
-        c = start
-        for i in positions:
-            c = table[c ^ payload[i]]
+    __slots__ = ("crc_byte", "length", "start")
+
+    def __init__(self, data_id: int, crc_byte: int, length: int) -> None:
+        table = _J1850
+        self.start = table[table[0xFF ^ (data_id & 0xFF)] ^ (data_id >> 8)]
+        self.crc_byte = crc_byte
+        self.length = length
+
+    def of(self, payload: bytearray) -> int:
+        """The CRC of a payload of ``length`` bytes (its CRC byte skipped)."""
+        table = _J1850_BYTES
+        skip = self.crc_byte
+        c = self.start
+        for i in range(self.length):
+            if i != skip:
+                c = table[c ^ payload[i]]
         return c ^ 0xFF
-
-    return crc
 
 
 DATA_ID_ATTRIBUTE = "VcsE2EDataID"  # the DBC message attribute with the 16-bit data ID

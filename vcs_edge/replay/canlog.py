@@ -26,7 +26,9 @@ from vcs_edge.detector.events import EventMerger
 from vcs_edge.errors import InputError
 from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
 from vcs_edge.pipeline import Pipeline, Step
-from vcs_edge.replay.candump import CandumpLogReader
+from vcs_edge.replay import candump
+from vcs_edge.replay.candump import CandumpLogReader, message_of
+from vcs_edge.replay.candump_line import LoggedFrame
 from vcs_edge.replay.report import Finding, ReplayWarning, Watch
 from vcs_edge.replay.state_file import load_state_file, save_state_file
 from vcs_edge.replay.tabular import CollisionEvent, ReplaySummary
@@ -126,10 +128,24 @@ def iter_can_log(
     cmd_key = (protocol.command.frame_id, protocol.command.is_extended)
     own = {(f.frame_id, f.is_extended) for f in (protocol.stop, protocol.status, protocol.counters)}
     reader = _reader(path, fmt)
+    # A candump log's data frames come as fields (LoggedFrame), without a can.Message; the
+    # commands and the daemon's own frames among them take the message path.
+    frames = reader.frames() if isinstance(reader, candump.CandumpLogReader) else reader
+    special = {cmd_key, *own}
+    feed_frame = pipe.feed_frame
     count = 0
     try:
-        for msg in reader:
+        for item in frames:
             count += 1
+            if isinstance(item, LoggedFrame):
+                if (item.can_id, item.is_extended) not in special:
+                    step = feed_frame(item.can_id, item.is_extended, item.data, item.t)
+                    if step is not None:
+                        yield step
+                    continue
+                msg = message_of(item)
+            else:
+                msg = item
             if msg.is_error_frame:
                 continue
             key = (msg.arbitration_id, msg.is_extended_id)
@@ -247,4 +263,3 @@ def replay_can_log(
     if state_path:
         save_state_file(state_path, pipe.detector.export_state())
     return summary
-

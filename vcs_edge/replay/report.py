@@ -12,12 +12,14 @@ summary; ``--strict`` makes them exit 2.
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 from enum import Enum
 
 from vcs_edge.detector import Decision, Detector, SensitivityState
 from vcs_edge.learning import JointLearning, joint_learning
 
+_INIT = SensitivityState.INIT
 _LEARNING = (SensitivityState.INIT, SensitivityState.LEARNING)
 
 
@@ -95,7 +97,7 @@ class Watch:
     def feed(self, d: Decision, cycle_start: bool) -> None:
         self.last_t = d.t
         state = d.sensitivity
-        if state is SensitivityState.INIT and not d.rejected:  # the init service ran (Fig. 10)
+        if state is _INIT and not d.rejected:  # the init service ran (Fig. 10)
             self.learning_started_t = d.t
             self.learning_finished_t = None
             self.markers = 0
@@ -114,11 +116,13 @@ class Watch:
         if d.warming_up:
             return
         peak = self.peak_ratio
-        # Decision.ratio: per joint, the largest |statistic|/threshold of the tests that ran
-        for j, ratio in enumerate(d.ratio):
-            if ratio > peak[j]:
-                peak[j] = ratio
-                self.peak_t[j] = d.t
+        # Decision.ratio: per joint, the largest |statistic|/threshold of the tests that ran.
+        # A new peak is rare: any() over map() finds out without a Python loop.
+        if any(map(operator.gt, d.ratio, peak)):
+            for j, ratio in enumerate(d.ratio):
+                if ratio > peak[j]:
+                    peak[j] = ratio
+                    self.peak_t[j] = d.t
 
     # --- the end of the run ------------------------------------------------------------------
 
@@ -131,9 +135,7 @@ class Watch:
             self.learning_started_t,
             self.learning_finished_t,
             joint_learning(state, detector.params, last.coll_bias if last else None),
-            joint_learning(
-                state, detector.params, last.change_bias if last else None, change=True
-            ),
+            joint_learning(state, detector.params, last.change_bias if last else None, change=True),
         )
 
     def peaks(self) -> tuple[Peak, ...]:
@@ -205,8 +207,11 @@ class Watch:
                 "was rejected, or the robot was not armed)",
             )
         elif adapt_at is not None and detector.sensitivity in _LEARNING:
-            add(ReplayWarning.LEARNING_UNFINISHED, "learning requested but never finished: "
-                + self._why_unfinished(detector, marker_source, missing_marker))
+            add(
+                ReplayWarning.LEARNING_UNFINISHED,
+                "learning requested but never finished: "
+                + self._why_unfinished(detector, marker_source, missing_marker),
+            )
         return out
 
     def _why_unfinished(

@@ -164,13 +164,35 @@ def resolve(columns: Columns, header: Sequence[str], path: str) -> Layout:
 
 
 class Row(NamedTuple):
-    """One data row in amperes (a tuple: built once per sample on the replay hot path)."""
+    """One data row in amperes, as the row-by-row parser reads it."""
 
     line: int
     t: float
     measured: list[float]
     model: list[float]
     cycle_start: bool
+
+
+class Chunk(NamedTuple):
+    """Consecutive data rows in amperes, column by column: what the replay loop iterates
+    (no object per row)."""
+
+    lines: Sequence[int]
+    """The file line of each row (a ``range`` when numpy read the chunk)."""
+    t: list[float]
+    measured: list[list[float]]
+    model: list[list[float]]
+    cycle_start: list[bool]
+
+    @classmethod
+    def of_rows(cls, rows: Sequence[Row]) -> Chunk:
+        return cls(
+            [r.line for r in rows],
+            [r.t for r in rows],
+            [r.measured for r in rows],
+            [r.model for r in rows],
+            [r.cycle_start for r in rows],
+        )
 
 
 CHUNK_ROWS = 20_000
@@ -194,11 +216,12 @@ def open_table(path: str) -> tuple[list[str], TextIO]:
     return header, handle
 
 
-def iter_rows(path: str, layout: Layout, handle: TextIO) -> Iterator[Row]:
-    """The data rows as samples in amperes, parsed a chunk at a time.
+def iter_chunks(path: str, layout: Layout, handle: TextIO) -> Iterator[Chunk]:
+    """The data rows as samples in amperes, parsed and yielded a chunk at a time.
 
     A chunk is parsed by numpy's C reader; a chunk it refuses (an empty or non-numeric cell, a
-    short row) is parsed again row by row, which rejects the sample or raises the precise error.
+    short row) is parsed again row by row, which rejects the sample or raises the precise error
+    (after yielding the rows before it, so that they are replayed first).
     """
     import numpy as np
 
@@ -222,32 +245,48 @@ def iter_rows(path: str, layout: Layout, handle: TextIO) -> Iterator[Row]:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # numpy warns on blank lines
-                    arr = np.loadtxt(lines, delimiter=",", usecols=cols, ndmin=2, dtype=float,
-                                     comments=None)
+                    arr = np.loadtxt(
+                        lines, delimiter=",", usecols=cols, ndmin=2, dtype=float, comments=None
+                    )
                 if arr.shape[0] != sum(1 for ln in lines if ln.strip()):
                     raise ValueError("blank lines")
             except ValueError:
                 yield from _rows_slowly(path, layout, lines, first_line)
                 continue
-            times = arr[:, 0].tolist()
-            measured = (arr[:, 1 : 1 + n] * m_scale).tolist()
-            model = (arr[:, 1 + n : 1 + 2 * n] * f_scale).tolist()
+            time_col = arr[:, 0]
+            bad = np.flatnonzero(~np.isfinite(time_col))
+            good = int(bad[0]) if len(bad) else len(time_col)
+            measured = (arr[:good, 1 : 1 + n] * m_scale).tolist()
+            model = (arr[:good, 1 + n : 1 + 2 * n] * f_scale).tolist()
             if layout.cycle is not None:
-                marks = arr[:, -1]
+                marks = arr[:good, -1]
                 cycles = ((marks != 0.0) & ~np.isnan(marks)).tolist()
             else:
-                cycles = [False] * len(times)
-            for k, t in enumerate(times):
-                if t != t or t in (math.inf, -math.inf):
-                    raise InputError("the time is missing", path=path, row=first_line + k,
-                                     column=layout.names[layout.time])
-                yield Row(first_line + k, t, measured[k], model[k], cycles[k])
+                cycles = [False] * good
+            if good:
+                rows = range(first_line, first_line + good)
+                yield Chunk(rows, time_col[:good].tolist(), measured, model, cycles)
+            if len(bad):
+                raise InputError(
+                    "the time is missing",
+                    path=path,
+                    row=first_line + good,
+                    column=layout.names[layout.time],
+                )
 
 
-def _rows_slowly(path: str, layout: Layout, lines: list[str], first_line: int) -> Iterator[Row]:
-    for k, cells in enumerate(csv.reader(lines)):
-        if cells:
-            yield parse(path, layout, cells, first_line + k)
+def _rows_slowly(path: str, layout: Layout, lines: list[str], first_line: int) -> Iterator[Chunk]:
+    rows: list[Row] = []
+    try:
+        for k, cells in enumerate(csv.reader(lines)):
+            if cells:
+                rows.append(parse(path, layout, cells, first_line + k))
+    except InputError:
+        if rows:
+            yield Chunk.of_rows(rows)
+        raise
+    if rows:
+        yield Chunk.of_rows(rows)
 
 
 def _cell(cells: list[str], k: int, line: int, layout: Layout, path: str) -> float:
@@ -274,8 +313,9 @@ def _cell(cells: list[str], k: int, line: int, layout: Layout, path: str) -> flo
 def parse(path: str, layout: Layout, cells: list[str], line: int) -> Row:
     t = _cell(cells, layout.time, line, layout, path)
     if math.isnan(t):
-        raise InputError("the time is missing", path=path, row=line,
-                         column=layout.names[layout.time])
+        raise InputError(
+            "the time is missing", path=path, row=line, column=layout.names[layout.time]
+        )
     measured = [
         _cell(cells, k, line, layout, path) * s
         for k, s in zip(layout.measured, layout.measured_scale, strict=True)
@@ -295,13 +335,13 @@ def replay_table(
     path: str,
     detector: Detector,
     layout: Layout,
-    rows: Iterable[Row],
+    chunks: Iterable[Chunk],
     *,
     adapt_at: float | None = None,
     rearm_s: float = 0.5,
     on_event: Callable[[CollisionEvent], None] | None = None,
     on_progress: Callable[[int], None] | None = None,
-    on_decision: Callable[[Row, Decision], None] | None = None,
+    on_decision: Callable[[Decision], None] | None = None,
 ) -> ReplaySummary:
     """Stream the rows through the detector; calls ``on_event`` as each event opens. Ctrl-C
     ends the replay early: the summary is then marked ``interrupted``."""
@@ -315,41 +355,44 @@ def replay_table(
     request_pending = adapt_at is not None
     step = detector.step_values
     feed = watch.feed
+    opens = merger.feed
     interrupted = False
     try:
-        for row in rows:
-            t = row.t
-            if t <= t_last:
-                raise InputError(
-                    f"time {t!r} does not increase (previous {t_last!r})",
-                    path=path,
-                    row=row.line,
-                    column=layout.names[layout.time],
-                )
-            t_last = t
-            if t_first is None:
-                t_first = t
-            request = False
-            if request_pending and adapt_at is not None and t >= adapt_at:
-                request = True
-                request_pending = False
-            decision = step(t, row.measured, row.model, request, row.cycle_start)
-            feed(decision, row.cycle_start)
-            samples += 1
-            if on_decision is not None:
-                on_decision(row, decision)
-            if merger.feed(decision):
-                collisions += 1
-                if on_event is not None:
-                    on_event(
-                        CollisionEvent(
-                            t=t,
-                            joints=decision.joints,
-                            residue=decision.residue,
-                            threshold=decision.s_coll,
-                        )
+        for chunk in chunks:
+            if t_first is None and chunk.t:
+                t_first = chunk.t[0]
+            for k, (t, measured, model, cycle_start) in enumerate(
+                zip(chunk.t, chunk.measured, chunk.model, chunk.cycle_start, strict=True)
+            ):
+                if t <= t_last:
+                    raise InputError(
+                        f"time {t!r} does not increase (previous {t_last!r})",
+                        path=path,
+                        row=chunk.lines[k],
+                        column=layout.names[layout.time],
                     )
-            if on_progress is not None and samples % 20000 == 0:
+                t_last = t
+                request = False
+                if request_pending and adapt_at is not None and t >= adapt_at:
+                    request = True
+                    request_pending = False
+                decision = step(t, measured, model, request, cycle_start)
+                feed(decision, cycle_start)
+                samples += 1
+                if on_decision is not None:
+                    on_decision(decision)
+                if opens(decision):
+                    collisions += 1
+                    if on_event is not None:
+                        on_event(
+                            CollisionEvent(
+                                t=t,
+                                joints=decision.joints,
+                                residue=decision.residue,
+                                threshold=decision.s_coll,
+                            )
+                        )
+            if on_progress is not None:
                 on_progress(samples)
     except KeyboardInterrupt:
         interrupted = True
