@@ -22,6 +22,10 @@ from pathlib import Path
 from types import ModuleType
 
 COMPILED = (
+    "vcs_edge.daemon.core",
+    "vcs_edge.daemon.events",
+    "vcs_edge.daemon.loop",
+    "vcs_edge.daemon.reset_guard",
     "vcs_edge.detector.channel",
     "vcs_edge.detector.detector",
     "vcs_edge.detector.filters",
@@ -34,13 +38,21 @@ COMPILED = (
     "vcs_edge.frames.pairing",
     "vcs_edge.frames.timebase",
     "vcs_edge.pipeline",
+    "vcs_edge.replay.candump_feed",
     "vcs_edge.replay.candump_line",
 )
 """The modules compiled with mypyc: the per-sample kernel and the blocks it calls, the
-per-frame path (decode with its E2E check, pairing, time base, pipeline), and the candump
-line parser of CAN-log replay. The test
+per-frame path (decode with its E2E check, pairing, time base, pipeline), the daemon's receive
+loop with its dispatcher, reset guard and event ring (a saturated bus costs a quarter less CPU),
+and the candump line parser and feeder of CAN-log replay. The test
 tests/unit/detector/test_compiled_build.py compares both builds decision by decision, the
-per-frame path included; the HIL suite runs the compiled build on SocketCAN."""
+per-frame path included; the HIL suite runs the compiled build on SocketCAN.
+
+mypyc checks an attribute against the type mypy narrowed it to, also after a call that changed
+it (``self.x = None; self.f(); if self.x is not None: ...`` raises TypeError when ``f`` set
+``x``): in these modules, read such an attribute into a local once (``Daemon._poll``). And a
+compiled class's methods cannot be patched: tests observe through hooks
+(``Daemon.on_sample``), not by replacing methods."""
 
 GROUP = "vcs_edge.detector._compiled"
 """mypyc's group name: its shared library is ``vcs_edge/detector/_compiled__mypyc*.so``."""

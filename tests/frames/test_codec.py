@@ -23,6 +23,7 @@ from vcs_edge.frames import (
     PairingConfig,
     RejectReason,
     SignalRef,
+    can_filters_for,
     default_spec,
     load_database,
 )
@@ -163,10 +164,8 @@ def test_twelve_joints_take_four_plus_four_frames(db: Database) -> None:
 
 
 def test_can_filters_pass_exactly_the_codec_frames(codec6: Codec) -> None:
-    assert codec6.can_filters == [
-        {"can_id": fid, "can_mask": 0x7FF, "extended": False}
-        for fid in (0x100, 0x101, 0x110, 0x111)
-    ]
+    # 0x100, 0x101, 0x110, 0x111: bits 0 and 4 free
+    assert codec6.can_filters == [{"can_id": 0x100, "can_mask": 0x7EE, "extended": False}]
     # 0x102 is a current frame of the protocol, not of a six-joint robot
     with (
         can.Bus(interface="virtual", channel="vcs-frames-test", receive_own_messages=False) as tx,
@@ -186,6 +185,45 @@ def test_can_filters_pass_exactly_the_codec_frames(codec6: Codec) -> None:
         while (m := rx.recv(timeout=0.05)) is not None:
             got.append((m.arbitration_id, m.is_extended_id))
     assert got == [(0x100, False), (0x111, False)]
+
+
+def _passes(filters: list[dict[str, int | bool]], fid: int, ext: bool) -> bool:
+    """python-can's rule (BusABC._matches_filters), written out for the test."""
+    return any(
+        f["extended"] is ext and (int(f["can_id"]) ^ fid) & int(f["can_mask"]) == 0
+        for f in filters
+    )
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    frames=st.lists(
+        st.one_of(
+            st.tuples(st.integers(0, 0x7FF), st.just(False)),
+            st.tuples(st.integers(0x1FFF_FFF0, 0x1FFF_FFFF), st.just(True)),
+            st.tuples(st.integers(0x100, 0x11F), st.booleans()),
+        ),
+        max_size=24,
+    ),
+    probes=st.lists(st.tuples(st.integers(0, 0x1FFF_FFFF), st.booleans()), max_size=20),
+)
+def test_merged_can_filters_pass_exactly_the_frames_given(
+    frames: list[tuple[int, bool]], probes: list[tuple[int, bool]]
+) -> None:
+    filters = can_filters_for(frames)
+    assert len(filters) <= len(set(frames))
+    for fid, ext in [*frames, *probes, *[(f ^ 1, e) for f, e in frames]]:
+        if not ext and fid > 0x7FF:
+            continue  # no such standard ID
+        assert _passes(filters, fid, ext) is ((fid, ext) in set(frames)), (fid, ext, filters)
+
+
+def test_can_filters_merge_a_block_of_ids_into_one() -> None:
+    assert can_filters_for([(0x100 + k, False) for k in range(8)]) == [
+        {"can_id": 0x100, "can_mask": 0x7F8, "extended": False}
+    ]
+    # 0x100 and 0x103 differ in two bits: no single filter holds exactly both
+    assert len(can_filters_for([(0x100, False), (0x103, False)])) == 2
 
 
 # --- decoding ----------------------------------------------------------------------------

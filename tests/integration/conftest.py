@@ -4,6 +4,7 @@ bus of the same channel. Time is simulated (``rig.now``), frames carry it as tim
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -82,8 +83,12 @@ class Rig:
         self.cmd_counter = 0
         self.daemon.start(self.now)
 
-    def restart_daemon(self) -> Daemon:
+    def restart_daemon(self, between: Callable[[], object] | None = None) -> Daemon:
+        """Shut the daemon down and start a new one on the same state dir; ``between`` runs
+        in the pause (a test tampers with the files there)."""
         self.daemon.shutdown(self.now)
+        if between is not None:
+            between()
         self.daemon = Daemon(self.config, self.dbus.send, worker=IoWorker(threaded=False))
         self.daemon.start(self.now)
         return self.daemon

@@ -393,17 +393,14 @@ def test_a_state_file_with_a_blinding_bias_is_not_loaded(make_rig, tmp_path):
     all) would hide a 30 A collision; the daemon moves it aside and stops on the collision."""
     rig = make_rig()
     path = tmp_path / "state" / "profile-0.json"
-    real_shutdown = rig.daemon.shutdown
 
-    def shutdown_then_tamper(now: float) -> None:
-        real_shutdown(now)  # writes profile-0.json for this config
+    def tamper() -> None:  # the shutdown wrote profile-0.json for this config
         doc = json.loads(path.read_text())
         for joint in doc["state"]["joints"]:
             joint["coll_bias"] = 1000.0
         path.write_text(json.dumps(doc))
 
-    rig.daemon.shutdown = shutdown_then_tamper
-    daemon = rig.restart_daemon()
+    daemon = rig.restart_daemon(between=tamper)
     assert (tmp_path / "state" / "profile-0.json.corrupt").exists()
     assert daemon.counts["state_corrupt"] == 1
     assert daemon.detector.export_state() == daemon._fresh  # Coll_bias0

@@ -360,10 +360,10 @@ def simulate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Simula
             wall_clock=lambda: 1.7e9 + world.clock(),
             worker=IoWorker(threaded=False),
             persist=False,
+            # The loop waits on its stop event during the backoff; the simulated one lets
+            # simulated time pass instead of wall-clock time.
+            stop_event=world.stop,
         )
-        # The loop waits on its stop event during the backoff; the simulated one lets simulated
-        # time pass instead of wall-clock time (the only private attribute the test touches).
-        loop._stop = world.stop  # type: ignore[assignment]
         made.append(loop)
         return world, loop
 

@@ -22,8 +22,8 @@ pytest.importorskip("mujoco")
 from vcs_edge.cli import main
 from vcs_edge.cli.demo import packaged_config, run_demo
 from vcs_edge.config import load_config
-from vcs_edge.daemon.core import Daemon
 from vcs_edge.detector import Decision, Detector
+from vcs_edge.pipeline import Step
 from vcs_edge.replay.canlog import iter_can_log, replay_can_log
 from vcs_edge.replay.tabular import Columns, iter_chunks, open_table, replay_table, resolve
 
@@ -67,17 +67,13 @@ def streams(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Decision
                      on_decision=table.append)
 
         demo: list[Decision] = []
-        original = Daemon._on_step  # the daemon's seam: the pipeline itself may be compiled
 
-        def record(self: Daemon, step, now):  # type: ignore[no-untyped-def]
+        def record(step: Step) -> None:
             if step.decision is not None:
                 demo.append(step.decision)
-            return original(self, step, now)
 
-        with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(Daemon, "_on_step", record)
-            outcome = run_demo(config_path, scenario=SCENARIO, out_dir=tmp / "demo",
-                               emit=lambda ev: None)
+        outcome = run_demo(config_path, scenario=SCENARIO, out_dir=tmp / "demo",
+                           emit=lambda ev: None, on_sample=record)
     assert summary.learning.finished_t == pytest.approx(9.0)
     assert outcome.stop_frame_t is not None
     return {"csv": table, "can_log": can_log, "demo": demo}

@@ -29,10 +29,13 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vcs_edge.cli.exits import ExitCode
 from vcs_edge.errors import ConfigError
+
+if TYPE_CHECKING:
+    from vcs_edge.pipeline import Step
 
 DEFAULT_SCENARIO = "paper-left-right-eos"
 DEFAULT_OUT_DIR = "vcs-edge-demo"
@@ -152,10 +155,12 @@ def run_demo(
     metrics: tuple[str, int] | None = None,
     pace: float | None = None,
     hold_s: float = 0.0,
+    on_sample: Callable[[Step], object] | None = None,
 ) -> DemoOutcome:
     """The lock-step run; ``emit`` gets each timeline event as it happens. ``metrics``: serve
     the daemon's endpoint there (an ``endpoint`` event gives its URL), for ``hold_s`` more after
-    the run; ``pace``: X times real time."""
+    the run; ``pace``: X times real time; ``on_sample``: the daemon's
+    :attr:`~vcs_edge.daemon.Daemon.on_sample`."""
     import can
 
     from vcs_edge.config import load_config
@@ -215,6 +220,7 @@ def run_demo(
                 stop_sent_at = time.perf_counter()
 
         daemon = Daemon(config, send, worker=IoWorker(threaded=False))
+        daemon.on_sample = on_sample
         bridge = SimBridge(sim, config.codec(), protocol, controller_bus)
         telemetry = None
         if metrics is not None:

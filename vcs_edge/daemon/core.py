@@ -161,6 +161,9 @@ class Daemon:
         self.state = DaemonState.STARTING
         self.last_stop_reason: StopReason | None = None
         self.last_decision: Decision | None = None
+        self.on_sample: Callable[[Step], object] | None = None
+        """Called with every completed cycle's step once the daemon has handled it (after its
+        stop frame, if any): a tool's or a test's view of the decision stream."""
         """The decision of the last armed sample the detector tested (not rejected)."""
         self.counts: Counter[str] = Counter()
         self.profile = 0
@@ -317,6 +320,8 @@ class Daemon:
         step = pipeline.feed(msg, now)
         if step is not None:
             self._on_step(step, now)  # the stop path: before any log line
+            if self.on_sample is not None:
+                self.on_sample(step)
             if pipeline.timebase.total != self._seen_time_anomalies:
                 self._log_time_anomaly(now)
             if pipeline.rejected_total != self._seen_rejects:
@@ -917,6 +922,12 @@ class Daemon:
         self._poll(now)
         self._poll_due = min(self.next_deadline(now), now + 0.05)
 
+    @property
+    def poll_due(self) -> float:
+        """The clock time by which :meth:`poll` must run again: at most 50 ms after the last
+        poll, earlier when a timer is due (the loop's receive timeout ends there)."""
+        return self._poll_due
+
     def _wake(self, now: float) -> None:
         """A timer was set or moved earlier: the next poll() must run."""
         self._poll_due = now
@@ -929,9 +940,7 @@ class Daemon:
         if self.bus_broken and self.state not in _LATCHED and not self._bus_down:
             # Reset while the bus is still broken: a new fault (not the same latched outage).
             self._pending_bus_fault = f"bus still broken: {self.bus_broken_reason}"
-        if self._pending_bus_fault is not None:
-            detail, self._pending_bus_fault = self._pending_bus_fault, None
-            self.bus_fault(now, detail)
+        self._raise_pending_bus_fault(now)
         if (
             self._armed
             and self.state in _SUPERVISED
@@ -952,11 +961,17 @@ class Daemon:
         if now >= self._next_counters:
             self._next_counters = now + self._counters_period
             self._transmit(self.encode_counters(), now)
-        if self._pending_bus_fault is not None:  # from a send of this poll
-            detail, self._pending_bus_fault = self._pending_bus_fault, None
-            self.bus_fault(now, detail)
+        self._raise_pending_bus_fault(now)  # from a send of this poll
         self.recorder.poll(now)
         self._maybe_save(now)
+
+    def _raise_pending_bus_fault(self, now: float) -> None:
+        # One read into a local: the compiled build checks an attribute against the type it
+        # was narrowed to, and bus_fault() may set it again (a send that fails).
+        detail = self._pending_bus_fault
+        if detail is not None:
+            self._pending_bus_fault = None
+            self.bus_fault(now, detail)
 
     def next_deadline(self, now: float) -> float:
         """The clock time by which :meth:`poll` must run again."""

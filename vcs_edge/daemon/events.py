@@ -28,11 +28,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vcs_edge.detector.values import Decision
 from vcs_edge.fileio import atomic_write
+from vcs_edge.frames.pairing import Sample
 from vcs_edge.pipeline import Step
 
 log = logging.getLogger(__name__)
@@ -99,22 +100,10 @@ class IoWorker:
             log.exception("background write failed")
 
 
-@dataclass(slots=True)
-class Row:
-    """One recorded sample (read-only by convention; not ``frozen``: one per armed sample)."""
-
-    t: float
-    measured: tuple[float, ...]
-    feedforward: tuple[float, ...]
-    residue: tuple[float, ...]
-    s_coll: tuple[float, ...]
-    s_ident: tuple[float, ...]
-    m_err: tuple[float, ...]
-    coll_bias: tuple[float, ...]
-    collision: tuple[bool, ...]
-    motion: tuple[Any, ...]  # MotionState members (values taken when written)
-    sensitivity: Any  # SensitivityState
-    daemon_state: int
+Row = tuple[Sample, Decision, int]
+"""One recorded sample: the paired sample, its decision and the daemon state it ended in. The
+event file's arrays are built from these in the worker thread (:meth:`EventRecorder._write`), so
+the loop pays one tuple per armed sample, not a record of ten fields."""
 
 
 class _Pending:
@@ -166,21 +155,7 @@ class EventRecorder:
         d = step.decision
         if d is None:
             return
-        s = step.sample
-        row = Row(
-            s.t,
-            s.measured,
-            s.feedforward,
-            d.residue,
-            d.s_coll,
-            d.s_ident,
-            d.m_err,
-            d.coll_bias,
-            d.collision,
-            d.motion,
-            d.sensitivity,
-            daemon_state,
-        )
+        row = (step.sample, d, daemon_state)
         ring, placed = self._ring, self._placed
         ring.append(row)
         t = step.t
@@ -231,9 +206,11 @@ class EventRecorder:
         import numpy as np
 
         n = self.n_joints
+        samples = [s for s, _, _ in rows]
+        decisions = [d for _, d, _ in rows]
 
-        def mat(name: str, dtype: Any) -> Any:
-            return np.array([getattr(r, name) for r in rows], dtype=dtype).reshape(len(rows), n)
+        def mat(values: list[Any], dtype: Any) -> Any:
+            return np.array(values, dtype=dtype).reshape(len(rows), n)
 
         wall = float(meta["wall_time"])
         stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(wall)) + f"{wall % 1:.3f}"[1:] + "Z"
@@ -243,20 +220,18 @@ class EventRecorder:
         np.savez_compressed(
             buf,
             meta=np.array(json.dumps(meta, sort_keys=True)),
-            t=np.array([r.t for r in rows], dtype=float),
-            measured=mat("measured", float),
-            feedforward=mat("feedforward", float),
-            residue=mat("residue", float),
-            s_coll=mat("s_coll", float),
-            s_ident=mat("s_ident", float),
-            m_err=mat("m_err", float),
-            coll_bias=mat("coll_bias", float),
-            collision=mat("collision", bool),
-            motion=np.array([[m.value for m in r.motion] for r in rows], dtype=np.int8).reshape(
-                len(rows), n
-            ),
-            sensitivity=np.array([r.sensitivity.value for r in rows], dtype=np.int8),
-            daemon_state=np.array([r.daemon_state for r in rows], dtype=np.int8),
+            t=np.array([s.t for s in samples], dtype=float),
+            measured=mat([s.measured for s in samples], float),
+            feedforward=mat([s.feedforward for s in samples], float),
+            residue=mat([d.residue for d in decisions], float),
+            s_coll=mat([d.s_coll for d in decisions], float),
+            s_ident=mat([d.s_ident for d in decisions], float),
+            m_err=mat([d.m_err for d in decisions], float),
+            coll_bias=mat([d.coll_bias for d in decisions], float),
+            collision=mat([d.collision for d in decisions], bool),
+            motion=mat([[m.value for m in d.motion] for d in decisions], np.int8),
+            sensitivity=np.array([d.sensitivity.value for d in decisions], dtype=np.int8),
+            daemon_state=np.array([state for _, _, state in rows], dtype=np.int8),
         )
         path = self.dir / name
         atomic_write(path, buf.getvalue())

@@ -36,7 +36,7 @@ import threading
 import time
 from collections.abc import Callable
 from types import FrameType
-from typing import Any
+from typing import Any, Protocol
 
 import can
 
@@ -48,11 +48,23 @@ from vcs_edge.daemon.supervisor import Backoff
 from vcs_edge.daemon.systemd import Notifier, watchdog_interval
 from vcs_edge.daemon.telemetry import Telemetry
 from vcs_edge.errors import BusFault
+from vcs_edge.frames import can_filters_for
 from vcs_edge.metrics.exporter import Exporter, MetricsError
 
 log = logging.getLogger("vcs_edge.daemon")
 
 BusFactory = Callable[[RobotConfig, list[Any]], can.BusABC]
+
+
+class StopEvent(Protocol):
+    """What the loop needs of its stop flag: a :class:`threading.Event`, or a test's stand-in
+    that lets simulated time pass in ``wait``."""
+
+    def set(self) -> None: ...
+
+    def is_set(self) -> bool: ...
+
+    def wait(self, timeout: float | None = None) -> bool: ...
 
 MAX_RECV_TIMEOUT_S = 0.1  # bounds the reaction time to a stop request
 SEND_TIMEOUT_S = 0.005
@@ -61,9 +73,9 @@ UNHEALTHY_AFTER = 50  # consecutive internal errors: stop feeding the watchdog
 
 
 def receive_filters(config: RobotConfig) -> list[Any]:
-    codec = config.codec()
-    protocol = config.protocol_frames()
-    return list(codec.can_filters) + list(protocol.can_filters)
+    """The current frames and the command frame, as few exact filters."""
+    command = config.protocol_frames().command
+    return can_filters_for([*config.codec().frames, (command.frame_id, command.is_extended)])
 
 
 def open_bus(config: RobotConfig, filters: list[Any]) -> can.BusABC:
@@ -117,13 +129,14 @@ class DaemonLoop:
         wall_clock: Callable[[], float] = time.time,
         worker: IoWorker | None = None,
         persist: bool = True,
+        stop_event: StopEvent | None = None,
     ) -> None:
         self.config = config
         self._factory = bus_factory
         self._filters = receive_filters(config)
         self.notifier = notifier or Notifier()
         self._clock = clock
-        self._stop = threading.Event()
+        self._stop: StopEvent = threading.Event() if stop_event is None else stop_event
         self._bus: can.BusABC | None = None
         self.daemon = Daemon(
             config, self._send, worker=worker, wall_clock=wall_clock, persist=persist
@@ -227,7 +240,7 @@ class DaemonLoop:
         tele = self.telemetry
         while not stop.is_set():
             now = clock()
-            deadline = daemon.next_deadline(now)
+            deadline = daemon.poll_due
             reopen_at = self._reopen_at
             if reopen_at is not None and reopen_at < deadline:
                 deadline = reopen_at

@@ -51,11 +51,31 @@ def frame_key(frame_id: int, is_extended: bool) -> int:
 
 
 def can_filters_for(frames: Sequence[tuple[int, bool]]) -> list[CanFilter]:
-    """python-can ``can_filters`` that pass exactly these ``(frame_id, is_extended)`` frames."""
-    return [
-        {"can_id": fid, "can_mask": _EXT_MASK if ext else _STD_MASK, "extended": ext}
-        for fid, ext in sorted(set(frames))
-    ]
+    """python-can ``can_filters`` that pass exactly these ``(frame_id, is_extended)`` frames, in
+    few entries: two filters with the same mask whose IDs differ in one masked bit become one
+    with that bit free, which passes exactly the IDs of both (0x100, 0x101, 0x110 and 0x111 are
+    one filter, mask 0x7EE). Fewer entries are a cheaper match per frame, in the kernel and in
+    python-can's software filter of the virtual bus; the widest filter comes first."""
+    out: list[CanFilter] = []
+    for ext, full in ((False, _STD_MASK), (True, _EXT_MASK)):
+        terms = {(fid, full) for fid, e in set(frames) if e is ext}
+        merged = True
+        while merged:
+            merged = False
+            ordered = sorted(terms)
+            for i, (id_a, mask_a) in enumerate(ordered):
+                for id_b, mask_b in ordered[i + 1 :]:
+                    bit = id_a ^ id_b
+                    if mask_a == mask_b and bit & mask_a and bit & (bit - 1) == 0:
+                        terms -= {(id_a, mask_a), (id_b, mask_b)}
+                        terms.add((id_a & ~bit, mask_a & ~bit))
+                        merged = True
+                        break
+                if merged:
+                    break
+        for fid, mask in sorted(terms, key=lambda term: (bin(term[1]).count("1"), term[0])):
+            out.append({"can_id": fid, "can_mask": mask, "extended": ext})
+    return out
 
 
 @dataclass(frozen=True, slots=True)

@@ -90,17 +90,11 @@ class CandumpLogReader(can.CanutilsLogReader):
     equals python-can's (all attributes), and malformed lines raise python-can's exceptions."""
 
     def __iter__(self) -> Generator[can.Message, None, None]:
-        for item in self.frames():
-            yield message_of(item) if isinstance(item, LoggedFrame) else item
-
-    def frames(self) -> Generator[LoggedFrame | can.Message, None, None]:
-        """Each line's classic data frame as a :class:`LoggedFrame`, every other frame as
-        python-can's :class:`can.Message` (blank lines skipped, as python-can does)."""
-        parse = parse_data_frame
+        # The replay reads the lines itself (replay.candump_feed); this is for everyone else.
         for line in self.file:
-            frame = parse(line)
+            frame = parse_data_frame(line)
             if frame is not None:
-                yield frame
-            elif line and not line.isspace():
+                yield message_of(frame)
+            elif line and not line.isspace():  # python-can skips blank lines
                 yield parse_line_python_can(line)
         self.stop()

@@ -28,6 +28,7 @@ from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
 from vcs_edge.pipeline import Pipeline, Step
 from vcs_edge.replay import candump
 from vcs_edge.replay.candump import CandumpLogReader, message_of
+from vcs_edge.replay.candump_feed import CandumpFeeder
 from vcs_edge.replay.candump_line import LoggedFrame
 from vcs_edge.replay.report import Finding, ReplayWarning, Watch
 from vcs_edge.replay.state_file import load_state_file, save_state_file
@@ -128,24 +129,27 @@ def iter_can_log(
     cmd_key = (protocol.command.frame_id, protocol.command.is_extended)
     own = {(f.frame_id, f.is_extended) for f in (protocol.stop, protocol.status, protocol.counters)}
     reader = _reader(path, fmt)
-    # A candump log's data frames come as fields (LoggedFrame), without a can.Message; the
-    # commands and the daemon's own frames among them take the message path.
-    frames = reader.frames() if isinstance(reader, candump.CandumpLogReader) else reader
-    special = {cmd_key, *own}
-    feed_frame = pipe.feed_frame
-    count = 0
+    # A candump log's current frames go from line to step in compiled code (CandumpFeeder);
+    # what it yields besides steps, and every frame of another format, takes the message path.
+    feeder = (
+        CandumpFeeder(pipe, {cmd_key, *own})
+        if isinstance(reader, candump.CandumpLogReader)
+        else None
+    )
+    items: Iterator[Any] = reader if feeder is None else feeder.items(reader.file)
+    count = 0  # frames read, the feeder's not included
     try:
-        for item in frames:
-            count += 1
-            if isinstance(item, LoggedFrame):
-                if (item.can_id, item.is_extended) not in special:
-                    step = feed_frame(item.can_id, item.is_extended, item.data, item.t)
-                    if step is not None:
-                        yield step
-                    continue
+        for item in items:
+            if isinstance(item, Step):
+                yield item
+                continue
+            if isinstance(item, str):
+                msg = candump.parse_line_python_can(item)
+            elif isinstance(item, LoggedFrame):
                 msg = message_of(item)
             else:
                 msg = item
+            count += 1
             if msg.is_error_frame:
                 continue
             key = (msg.arbitration_id, msg.is_extended_id)
@@ -162,6 +166,8 @@ def iter_can_log(
             if step is not None:
                 yield step
     except _READ_ERRORS as exc:
+        if feeder is not None:
+            count += feeder.fed
         raise InputError(f"malformed CAN log after {count} frames: {exc}", path=str(path)) from None
     finally:
         stop = getattr(reader, "stop", None)
