@@ -31,9 +31,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from vcs_edge.detector.values import Decision
 from vcs_edge.fileio import atomic_write
-from vcs_edge.frames.pairing import Sample
 from vcs_edge.pipeline import Step
 
 log = logging.getLogger(__name__)
@@ -100,10 +98,26 @@ class IoWorker:
             log.exception("background write failed")
 
 
-Row = tuple[Sample, Decision, int]
-"""One recorded sample: the paired sample, its decision and the daemon state it ended in. The
-event file's arrays are built from these in the worker thread (:meth:`EventRecorder._write`), so
-the loop pays one tuple per armed sample, not a record of ten fields."""
+Row = tuple[Any, ...]
+"""One recorded sample, the fields of :data:`ROW_FIELDS` in that order. A plain tuple of the
+values the sample and its decision already hold (no copy): the cheapest record to build per
+armed sample, and it keeps nothing else of the decision alive."""
+
+ROW_FIELDS = (
+    "t",
+    "measured",
+    "feedforward",
+    "residue",
+    "s_coll",
+    "s_ident",
+    "m_err",
+    "coll_bias",
+    "collision",
+    "motion",
+    "sensitivity",
+    "daemon_state",
+)
+"""The event file's arrays besides ``meta``, one per field of a :data:`Row`."""
 
 
 class _Pending:
@@ -155,7 +169,21 @@ class EventRecorder:
         d = step.decision
         if d is None:
             return
-        row = (step.sample, d, daemon_state)
+        sample = step.sample
+        row = (
+            sample.t,
+            sample.measured,
+            sample.feedforward,
+            d.residue,
+            d.s_coll,
+            d.s_ident,
+            d.m_err,
+            d.coll_bias,
+            d.collision,
+            d.motion,
+            d.sensitivity,
+            daemon_state,
+        )
         ring, placed = self._ring, self._placed
         ring.append(row)
         t = step.t
@@ -206,33 +234,29 @@ class EventRecorder:
         import numpy as np
 
         n = self.n_joints
-        samples = [s for s, _, _ in rows]
-        decisions = [d for _, d, _ in rows]
-
-        def mat(values: list[Any], dtype: Any) -> Any:
-            return np.array(values, dtype=dtype).reshape(len(rows), n)
+        columns: dict[str, Any] = {field: () for field in ROW_FIELDS}
+        if rows:
+            columns.update(zip(ROW_FIELDS, zip(*rows, strict=True), strict=True))
+        shape = (len(rows), n)
+        arrays: dict[str, Any] = {
+            "t": np.array(columns["t"], dtype=float),
+            "collision": np.array(columns["collision"], dtype=bool).reshape(shape),
+            "motion": np.array(
+                [[m.value for m in motion] for motion in columns["motion"]], dtype=np.int8
+            ).reshape(shape),
+            "sensitivity": np.array([s.value for s in columns["sensitivity"]], dtype=np.int8),
+            "daemon_state": np.array(columns["daemon_state"], dtype=np.int8),
+        }
+        for field in ROW_FIELDS:
+            if field not in arrays:  # the currents and the per-joint diagnostics
+                arrays[field] = np.array(columns[field], dtype=float).reshape(shape)
 
         wall = float(meta["wall_time"])
         stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(wall)) + f"{wall % 1:.3f}"[1:] + "Z"
         name = f"{stamp}-{meta['seq']:04d}-{meta['kind']}{SUFFIX}"
         meta = {**meta, "samples": len(rows), "file": name}
         buf = io.BytesIO()
-        np.savez_compressed(
-            buf,
-            meta=np.array(json.dumps(meta, sort_keys=True)),
-            t=np.array([s.t for s in samples], dtype=float),
-            measured=mat([s.measured for s in samples], float),
-            feedforward=mat([s.feedforward for s in samples], float),
-            residue=mat([d.residue for d in decisions], float),
-            s_coll=mat([d.s_coll for d in decisions], float),
-            s_ident=mat([d.s_ident for d in decisions], float),
-            m_err=mat([d.m_err for d in decisions], float),
-            coll_bias=mat([d.coll_bias for d in decisions], float),
-            collision=mat([d.collision for d in decisions], bool),
-            motion=mat([[m.value for m in d.motion] for d in decisions], np.int8),
-            sensitivity=np.array([d.sensitivity.value for d in decisions], dtype=np.int8),
-            daemon_state=np.array([state for _, _, state in rows], dtype=np.int8),
-        )
+        np.savez_compressed(buf, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
         path = self.dir / name
         atomic_write(path, buf.getvalue())
         self.written += 1
