@@ -26,6 +26,7 @@ import os
 import queue
 import threading
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -99,25 +100,13 @@ class IoWorker:
 
 
 Row = tuple[Any, ...]
-"""One recorded sample, the fields of :data:`ROW_FIELDS` in that order. A plain tuple of the
-values the sample and its decision already hold (no copy): the cheapest record to build per
-armed sample, and it keeps nothing else of the decision alive."""
+"""One recorded sample: ``(t, values, collision, motion, sensitivity, daemon_state)``, where
+``values`` packs the per-joint floats of :data:`FLOAT_FIELDS` in that order as native doubles
+(``array('d')``, 8 bytes a value): the pre-window holds 2 s of samples at any rate the bus
+carries, and boxed floats would take about five times the memory."""
 
-ROW_FIELDS = (
-    "t",
-    "measured",
-    "feedforward",
-    "residue",
-    "s_coll",
-    "s_ident",
-    "m_err",
-    "coll_bias",
-    "collision",
-    "motion",
-    "sensitivity",
-    "daemon_state",
-)
-"""The event file's arrays besides ``meta``, one per field of a :data:`Row`."""
+FLOAT_FIELDS = ("measured", "feedforward", "residue", "s_coll", "s_ident", "m_err", "coll_bias")
+"""The event file's float arrays, (N, n) each, in the order a row's ``values`` packs them."""
 
 
 class _Pending:
@@ -170,20 +159,10 @@ class EventRecorder:
         if d is None:
             return
         sample = step.sample
-        row = (
-            sample.t,
-            sample.measured,
-            sample.feedforward,
-            d.residue,
-            d.s_coll,
-            d.s_ident,
-            d.m_err,
-            d.coll_bias,
-            d.collision,
-            d.motion,
-            d.sensitivity,
-            daemon_state,
-        )
+        values = array("d", sample.measured)
+        for part in (sample.feedforward, d.residue, d.s_coll, d.s_ident, d.m_err, d.coll_bias):
+            values.extend(part)
+        row = (sample.t, values, d.collision, d.motion, d.sensitivity, daemon_state)
         ring, placed = self._ring, self._placed
         ring.append(row)
         t = step.t
@@ -234,22 +213,20 @@ class EventRecorder:
         import numpy as np
 
         n = self.n_joints
-        columns: dict[str, Any] = {field: () for field in ROW_FIELDS}
-        if rows:
-            columns.update(zip(ROW_FIELDS, zip(*rows, strict=True), strict=True))
         shape = (len(rows), n)
+        values = np.array([r[1] for r in rows], dtype=float).reshape(
+            len(rows), len(FLOAT_FIELDS), n
+        )
         arrays: dict[str, Any] = {
-            "t": np.array(columns["t"], dtype=float),
-            "collision": np.array(columns["collision"], dtype=bool).reshape(shape),
-            "motion": np.array(
-                [[m.value for m in motion] for motion in columns["motion"]], dtype=np.int8
-            ).reshape(shape),
-            "sensitivity": np.array([s.value for s in columns["sensitivity"]], dtype=np.int8),
-            "daemon_state": np.array(columns["daemon_state"], dtype=np.int8),
+            field: np.ascontiguousarray(values[:, k, :]) for k, field in enumerate(FLOAT_FIELDS)
         }
-        for field in ROW_FIELDS:
-            if field not in arrays:  # the currents and the per-joint diagnostics
-                arrays[field] = np.array(columns[field], dtype=float).reshape(shape)
+        arrays["t"] = np.array([r[0] for r in rows], dtype=float)
+        arrays["collision"] = np.array([r[2] for r in rows], dtype=bool).reshape(shape)
+        arrays["motion"] = np.array(
+            [[m.value for m in r[3]] for r in rows], dtype=np.int8
+        ).reshape(shape)
+        arrays["sensitivity"] = np.array([r[4].value for r in rows], dtype=np.int8)
+        arrays["daemon_state"] = np.array([r[5] for r in rows], dtype=np.int8)
 
         wall = float(meta["wall_time"])
         stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(wall)) + f"{wall % 1:.3f}"[1:] + "Z"
