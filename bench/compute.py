@@ -944,6 +944,13 @@ def search_max_rate(
     return lo, trials
 
 
+def median_trial(trials: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The trial of median CPU share (the lower middle one of an even count): a real trial, so
+    its other figures (RSS, tally) are of the same run."""
+    ranked = sorted(trials, key=lambda t: float(t["cpu_share"]))
+    return ranked[(len(ranked) - 1) // 2]
+
+
 def _cpu_per_frame_us(t: dict[str, Any]) -> float:
     """The receiving thread's CPU time per frame received: a load-independent cost."""
     return float(t["cpu_s"]) / max(1, int(t["tally"]["frames_received"])) * 1e6
@@ -952,15 +959,25 @@ def _cpu_per_frame_us(t: dict[str, Any]) -> float:
 def section_sustained(report: Report, seconds: float, quick: bool) -> None:
     saturated = frame_limit(BITRATE)
     worst = frame_limit(BITRATE, worst_case=True)
-    sat = trial("daemon", saturated, seconds)
-    sat_bare = trial("bare", saturated, seconds)
-    points: dict[str, Any] = {"saturated_daemon": sat, "saturated_bare": sat_bare}
+    # The point issue 14 judges: daemon and bare trials in alternation (A B, B A, A B), the
+    # median trial of each, so that a slow spell of the shared host falls on both.
+    runs: dict[str, list[dict[str, Any]]] = {"daemon": [], "bare": []}
+    for k in range(1 if quick else 3):
+        for mode in ("daemon", "bare") if k % 2 == 0 else ("bare", "daemon"):
+            runs[mode].append(trial(mode, saturated, seconds))
+    sat, sat_bare = median_trial(runs["daemon"]), median_trial(runs["bare"])
+    sat_ok = all(t["ok"] for t in runs["daemon"])
+    points: dict[str, Any] = {
+        "saturated_daemon": sat,
+        "saturated_bare": sat_bare,
+        "saturated_cpu_shares": {m: [t["cpu_share"] for t in ts] for m, ts in runs.items()},
+    }
     if not quick:  # the robot's own load: 1 kHz × 6 joints
         points["1khz_daemon"] = trial("daemon", ROBOT_RATE_HZ * FRAMES_PER_CYCLE, seconds)
         points["1khz_bare"] = trial("bare", ROBOT_RATE_HZ * FRAMES_PER_CYCLE, seconds)
 
     def attempt(rate: float) -> dict[str, Any]:
-        if math.isclose(rate, saturated) and sat["ok"]:
+        if math.isclose(rate, saturated) and sat_ok:
             return sat  # already measured
         return trial("daemon", rate, seconds)
 
@@ -1065,7 +1082,8 @@ def section_sustained(report: Report, seconds: float, quick: bool) -> None:
             sat["cpu_share"] * 100,
             sat_bare["cpu_share"] * 100,
             "bare python-can recv loop",
-            note=f"{saturated:,.0f} frames/s, {'no sample lost' if sat['ok'] else 'SAMPLES LOST'}",
+            note=f"{saturated:,.0f} frames/s, {'no sample lost' if sat_ok else 'SAMPLES LOST'}; "
+            f"median of {len(runs['daemon'])} trials each, alternated",
         )
     )
     per_frame = _cpu_per_frame_us(sat)

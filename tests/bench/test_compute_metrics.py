@@ -253,3 +253,10 @@ def test_parse_hil_ratios() -> None:
     assert hil["echo_frames_per_s"] == 30819.0
     with pytest.raises(ValueError):
         c.parse_hil("no figures here")
+
+
+def test_the_median_trial_is_a_real_trial_of_median_cpu() -> None:
+    trials = [{"cpu_share": v, "run": k} for k, v in enumerate([0.3, 0.1, 0.2])]
+    assert c.median_trial(trials) == {"cpu_share": 0.2, "run": 2}
+    assert c.median_trial(trials[:2]) == {"cpu_share": 0.1, "run": 1}  # the lower middle
+    assert c.median_trial(trials[:1]) is trials[0]
