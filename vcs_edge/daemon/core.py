@@ -161,10 +161,10 @@ class Daemon:
         self.state = DaemonState.STARTING
         self.last_stop_reason: StopReason | None = None
         self.last_decision: Decision | None = None
+        """The decision of the last armed sample the detector tested (not rejected)."""
         self.on_sample: Callable[[Step], object] | None = None
         """Called with every completed cycle's step once the daemon has handled it (after its
         stop frame, if any): a tool's or a test's view of the decision stream."""
-        """The decision of the last armed sample the detector tested (not rejected)."""
         self.counts: Counter[str] = Counter()
         self.profile = 0
         self._profiles: dict[int, DetectorState] = {}

@@ -66,6 +66,7 @@ class StopEvent(Protocol):
 
     def wait(self, timeout: float | None = None) -> bool: ...
 
+
 MAX_RECV_TIMEOUT_S = 0.1  # bounds the reaction time to a stop request
 SEND_TIMEOUT_S = 0.005
 STATUS_LINE_PERIOD_S = 2.0
