@@ -1,7 +1,8 @@
 """The compiled build (mypyc, vcs_edge/_build.py) is the same detector as its pure-Python source:
 the benchmark signals, the real cobot's logs and a run through every kernel path give the same
 decisions bit for bit in both builds, under each preset, and so does a candump log through the
-compiled per-frame path (decode, pairing, pipeline).
+compiled per-frame path (decode, pairing, pipeline) and through the daemon (the frames it
+sends, its counts).
 
 The pure-Python side runs in a subprocess with VCS_EDGE_PURE_PYTHON=1 (`python -m` this module
 writes its results to an .npz); this process runs the build that is installed. CI checks that it
@@ -75,8 +76,47 @@ def _can_log_path(log: Path) -> dict[str, np.ndarray[Any, Any]]:
     return arrays
 
 
+def _daemon_path() -> dict[str, np.ndarray[Any, Any]]:
+    """The daemon (dispatcher, reset guard, event ring: compiled too) fed a 6-joint run frame
+    by frame on its own time stamps, a contact on joint 2 at 3 s: every frame it sends (the
+    stop, status, counters) and its counts."""
+    import math
+    import tempfile
+
+    from bench.daemon_latency import _config
+    from vcs_edge.daemon import Daemon, IoWorker
+
+    sent: list[tuple[int, bytes]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        config = _config(Path(tmp), "unused")
+        codec = config.codec()
+        daemon = Daemon(
+            config,
+            lambda msg: sent.append((msg.arbitration_id, bytes(msg.data))),
+            worker=IoWorker(threaded=False),
+            wall_clock=lambda: 1.7e9,
+            persist=False,
+        )
+        daemon.start(0.0)
+        for k in range(4000):
+            now = k / 1000
+            model = [0.8 * math.sin(now + j) + 0.5 for j in range(6)]
+            meas = [m + 0.01 * math.sin(7919.0 * (k * 6 + j)) for j, m in enumerate(model)]
+            if 3000 <= k < 3200:
+                meas[1] += 4.0  # the contact
+            for msg in codec.encode_cycle(meas, model, counter=k, t=now):
+                daemon.handle_message(msg, now)
+            daemon.poll(now)
+        daemon.shutdown(now)
+    return {
+        "daemon/sent": np.array([(fid, *data.ljust(8, b"\0")) for fid, data in sent]),
+        "daemon/counts": np.array(json.dumps(sorted(daemon.counts.items()))),
+        "daemon/state": np.array(daemon.state.name),
+    }
+
+
 def _run_all(log: Path) -> dict[str, np.ndarray[Any, Any]]:
-    arrays = _can_log_path(log)
+    arrays = {**_can_log_path(log), **_daemon_path()}
     for name, (n, t, meas, model, req, cyc) in _signals().items():
         for p in PRESETS:
             det = Detector(n, preset(p))
@@ -112,6 +152,11 @@ def test_compiled_and_pure_python_decide_bit_for_bit(tmp_path: Path) -> None:
     assert any(compiled[k][-1] >= 1 for k in compiled if k.endswith("/bias_generation"))
     assert any(compiled[k].any() for k in compiled if k.endswith("/rejected"))
     assert len(compiled["can-log/samples"]) == 5000
+    from bench.compute import CONFIG
+    from vcs_edge.config import load_config
+
+    stop_id = load_config(CONFIG).protocol_frames().stop.frame_id
+    assert (compiled["daemon/sent"][:, 0] == stop_id).any()  # the stop path ran
 
 
 def test_the_pure_python_switch_loads_the_source() -> None:
