@@ -373,8 +373,12 @@ def _write_events(directory: Path, n: int) -> None:
 
 
 def test_once_against_a_served_registry(
-    serve: Callable[[CollectorRegistry], str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    serve: Callable[[CollectorRegistry], str],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    monkeypatch.delenv("COLUMNS", raising=False)  # --once into a pipe: ONCE_WIDTH (xdist sets 80)
     _write_events(tmp_path / "events", 7)
     url = serve(_registry())
     code = main(["top", "--url", url, "--events-dir", str(tmp_path / "events"), "--once"])
