@@ -132,5 +132,5 @@ def install() -> None:
 def describe() -> str:
     """One line for ``vcs-edge --version`` and the benchmarks."""
     if IS_COMPILED:
-        return "hot path (detector, frame path, daemon loop) compiled with mypyc"
+        return "hot path compiled with mypyc"
     return f"hot path in pure Python: {REASON}"
