@@ -59,23 +59,27 @@ def can_filters_for(frames: Sequence[tuple[int, bool]]) -> list[CanFilter]:
     out: list[CanFilter] = []
     for ext, full in ((False, _STD_MASK), (True, _EXT_MASK)):
         terms = {(fid, full) for fid, e in set(frames) if e is ext}
-        merged = True
-        while merged:
-            merged = False
-            ordered = sorted(terms)
-            for i, (id_a, mask_a) in enumerate(ordered):
-                for id_b, mask_b in ordered[i + 1 :]:
-                    bit = id_a ^ id_b
-                    if mask_a == mask_b and bit & mask_a and bit & (bit - 1) == 0:
-                        terms -= {(id_a, mask_a), (id_b, mask_b)}
-                        terms.add((id_a & ~bit, mask_a & ~bit))
-                        merged = True
-                        break
-                if merged:
-                    break
+        while (pair := _mergeable(terms)) is not None:
+            (id_a, mask), other = pair
+            terms -= {(id_a, mask), other}
+            bit = id_a ^ other[0]
+            terms.add((id_a & ~bit, mask & ~bit))
         for fid, mask in sorted(terms, key=lambda term: (bin(term[1]).count("1"), term[0])):
             out.append({"can_id": fid, "can_mask": mask, "extended": ext})
     return out
+
+
+def _mergeable(
+    terms: set[tuple[int, int]],
+) -> tuple[tuple[int, int], tuple[int, int]] | None:
+    """Two ``(id, mask)`` filters with the same mask whose IDs differ in one masked bit."""
+    ordered = sorted(terms)
+    for i, (id_a, mask_a) in enumerate(ordered):
+        for id_b, mask_b in ordered[i + 1 :]:
+            bit = id_a ^ id_b
+            if mask_a == mask_b and bit & mask_a and bit & (bit - 1) == 0:
+                return (id_a, mask_a), (id_b, mask_b)
+    return None
 
 
 @dataclass(frozen=True, slots=True)
