@@ -343,7 +343,7 @@ def test_learned_state_persists_across_restart(rig):
     assert json.loads(path.read_text())["state"]["bias_generation"] == 1
     daemon = rig.restart_daemon()
     assert daemon.detector.export_state() == before
-    assert daemon.learning_interrupted == []
+    assert daemon.profiles.learning_interrupted == []
 
 
 def test_learning_cut_off_is_not_resumed(rig):
@@ -353,7 +353,7 @@ def test_learning_cut_off_is_not_resumed(rig):
     rig.run(0.3)
     assert rig.daemon.state is DaemonState.LEARNING
     daemon = rig.restart_daemon()  # shutdown mid-learning (the same file as after a crash)
-    assert daemon.learning_interrupted == [0]
+    assert daemon.profiles.learning_interrupted == [0]
     assert daemon.detector.sensitivity.name == "IDLE"
     state = daemon.detector.export_state()
     assert state.joints == applied.joints
@@ -366,7 +366,7 @@ def test_corrupt_state_file_is_moved_aside(make_rig, tmp_path):
     rig = make_rig()
     assert (state_dir / "profile-0.json.corrupt").exists()
     assert rig.daemon.counts["state_corrupt"] == 1
-    assert rig.daemon.detector.export_state() == rig.daemon._fresh
+    assert rig.daemon.detector.export_state() == rig.daemon.profiles.fresh
     warm(rig)  # and it runs
     rig.run(0.06)
     statuses = rig.statuses(rig.received())
@@ -403,7 +403,7 @@ def test_a_state_file_with_a_blinding_bias_is_not_loaded(make_rig, tmp_path):
     daemon = rig.restart_daemon(between=tamper)
     assert (tmp_path / "state" / "profile-0.json.corrupt").exists()
     assert daemon.counts["state_corrupt"] == 1
-    assert daemon.detector.export_state() == daemon._fresh  # Coll_bias0
+    assert daemon.detector.export_state() == daemon.profiles.fresh  # Coll_bias0
     warm(rig)
     rig.collide(amps=30.0)
     assert rig.daemon.state is DaemonState.COLLISION
@@ -486,11 +486,11 @@ def test_a_stop_frame_that_cannot_be_sent_is_pending_until_a_send_succeeds(rig):
             raise can.CanOperationError("Failed to transmit: No buffer space available")
         sends.append(msg)
 
-    daemon._send = send  # the send callable given to Daemon(config, send)
+    daemon.bus._send = send  # the send callable given to Daemon(config, send)
     rig.collide(seconds=0.03)
     assert daemon.state is DaemonState.COLLISION
     assert daemon.counts["stops_failed"] == 1 and daemon.counts["stops_sent"] == 0
-    assert daemon.bus_broken  # send_failures_fault (3) in a row: the loop would replace it
+    assert daemon.bus.broken  # send_failures_fault (3) in a row: the loop would replace it
     failing = False
     rig.run(0.02)
     stops = [daemon.protocol.decode_stop(m) for m in sends if m.arbitration_id == 0x080]
@@ -498,7 +498,7 @@ def test_a_stop_frame_that_cannot_be_sent_is_pending_until_a_send_succeeds(rig):
         (StopReason.COLLISION, k, 0b10) for k in range(3)
     ]
     assert daemon.counts["stops_sent"] == 1 and daemon.counts["bus_faults"] == 1
-    assert not daemon.bus_broken and daemon.state is DaemonState.COLLISION
+    assert not daemon.bus.broken and daemon.state is DaemonState.COLLISION
     rig.daemon.recorder.flush()
     metas = [read_meta(p) for p in event_files(rig.config.events.dir)]
     assert [(m["kind"], m["stop_sent"]) for m in metas] == [

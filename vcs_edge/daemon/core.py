@@ -10,11 +10,12 @@ callable given at construction.
 On a collision the first stop frame is handed to ``send`` inside :meth:`handle_message`, before
 any logging, event recording or file I/O; the K−1 repeats follow from :meth:`poll`.
 
-A stop frame that ``send`` could not take is not reported as sent: it stays *pending* and is
-sent again (its first copy every :data:`STOP_RETRY_S`, at once after a successful send or a new
-bus) until it reaches a bus; then its K copies go out as scheduled. The daemon judges the bus
-from the sends (:attr:`Daemon.bus_broken`); the loop replaces a broken bus
-(docs/daemon.md, "Supervision").
+:class:`Daemon` dispatches; each job is a part with its own module: the stop frames
+(:class:`~.stop_sender.StopSender`: latch, repeats, a pending stop retried), what is known of
+the bus (:class:`~.bus_health.BusHealth`, which the loop reads to replace a broken bus), the
+learned state per profile (:class:`~.profiles.Profiles`), the status and counters frames
+(:class:`~.heartbeat.Heartbeat`), the state machine (:func:`~.states.transition`), the reset
+guard, the mute budget and the event recorder.
 """
 
 from __future__ import annotations
@@ -23,9 +24,8 @@ import functools
 import logging
 import math
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import can
@@ -33,14 +33,17 @@ import can
 from vcs_edge import __version__
 from vcs_edge.command_auth import freshness_file, load_key
 from vcs_edge.config import Mode, Reaction, RobotConfig
+from vcs_edge.daemon.bus_health import BusHealth
 from vcs_edge.daemon.events import EventRecorder, IoWorker
+from vcs_edge.daemon.heartbeat import Heartbeat
 from vcs_edge.daemon.journal import JournalEvents
 from vcs_edge.daemon.mute import MuteBudget
+from vcs_edge.daemon.profiles import Profiles
 from vcs_edge.daemon.reset_guard import ResetGuard
-from vcs_edge.daemon.states import Action, Input, transition
-from vcs_edge.daemon.store import Commissioning, StateStore
-from vcs_edge.daemon.supervisor import ErrorKind, ErrorRate, RateLimitedLog, classify_error_frame
-from vcs_edge.detector import Decision, Detector, DetectorState
+from vcs_edge.daemon.states import LATCHED, SAMPLE_STATE, SUPERVISED, Action, Input, transition
+from vcs_edge.daemon.stop_sender import StopSender
+from vcs_edge.daemon.supervisor import ErrorRate, RateLimitedLog
+from vcs_edge.detector import Decision, Detector
 from vcs_edge.detector import SensitivityState as DetSensitivity
 from vcs_edge.frames import (
     CommandCode,
@@ -51,7 +54,6 @@ from vcs_edge.frames import (
     SensitivityState,
     Status,
     StatusCounters,
-    StopFrame,
     StopReason,
 )
 from vcs_edge.learning import joint_learning
@@ -64,19 +66,8 @@ log = logging.getLogger("vcs_edge.daemon")
 
 SUSPECT_WINDOW_S = 0.1
 """How close a collision stop and a contradicted sample must be to mark the stop suspect."""
-_SUPERVISED = (DaemonState.MONITORING, DaemonState.LEARNING, DaemonState.MUTED)
-_LATCHED = (DaemonState.COLLISION, DaemonState.FAULT)
-STOP_RETRY_S = 0.01  # a pending stop frame's first copy is tried again this often
-# A bus fault that was not a failed send (bus-off, error-frame rate) ends its outage once the
-# bus sends and has been free of findings this long (the error-rate window), so that an error
-# storm is one fault and one event, not one per status frame.
-OUTAGE_QUIET_S = 1.0
+POLL_MAX_S = 0.05  # poll() runs at least this often (the loop's receive timeout)
 _LEARNING = (DetSensitivity.INIT, DetSensitivity.LEARNING)
-_SAMPLE_STATE = {
-    Input.SAMPLE_UNARMED: DaemonState.IDLE,
-    Input.SAMPLE_ARMED: DaemonState.MONITORING,
-    Input.SAMPLE_LEARNING: DaemonState.LEARNING,
-}
 _COMMAND_INPUT = {
     CommandCode.ADAPT_REQ: Input.ADAPT_REQ,
     CommandCode.RESET: Input.RESET,
@@ -84,17 +75,6 @@ _COMMAND_INPUT = {
     CommandCode.UNMUTE: Input.UNMUTE,
     CommandCode.PROFILE: Input.PROFILE,
 }
-
-
-@dataclass(slots=True)
-class _StopEvent:
-    """One stop event: one alive counter, K copies. ``delivered``: a copy reached a bus."""
-
-    mask: int
-    reason: StopReason
-    counter: int
-    since: float
-    delivered: bool = False
 
 
 def joint_mask(decision: Decision) -> int:
@@ -116,24 +96,31 @@ class Daemon:
         persist: bool = True,
     ) -> None:
         self.config = config
-        self._send = send
         self._wall = wall_clock
         self.observe = config.mode is Mode.OBSERVE
         self.protocol = config.protocol_frames()
         pc = config.protocol
+        sup = config.supervision
+        self.worker = worker if worker is not None else IoWorker()
         self._freshness_error: str | None = None
         self.validator = self._command_validator(config, persist)
         self._cmd_key = (self.protocol.command.frame_id, self.protocol.command.is_extended)
         self.pipeline = Pipeline(config.codec(), config.detector, config.pairing)
         self.n_joints = config.n_joints
         self.config_hash = config.config_hash
-        self.worker = worker or IoWorker()
-        self.store: StateStore | None = (
-            StateStore(
-                config.state.dir, self.config_hash, self.n_joints, config.state.coll_bias_max_a
-            )
-            if persist
-            else None
+        self.counts: Counter[str] = Counter()
+        self._ratelog = RateLimitedLog(log, sup.log_interval_s)
+        self._poll_due = 0.0  # poll() does nothing before this clock time (see _wake)
+        self.bus = BusHealth(send, sup, self.counts, self._ratelog, self._wake)
+        self.stops = StopSender(self.protocol, pc, self.bus, self.counts, self._ratelog, self._wake)
+        self.bus.on_works = self.stops.retry_now
+        self.heartbeat = Heartbeat(self.protocol, pc, self.bus, self._status_at, self.counters)
+        self.profiles = Profiles(
+            config,
+            Detector(self.n_joints, config.detector).export_state(),
+            self.worker,
+            wall_clock,
+            persist=persist,
         )
         ev = config.events
         self.journal = JournalEvents.from_config(config.robot.name, ev.journal)
@@ -155,8 +142,8 @@ class Daemon:
             on_written=self.journal,
         )
         self._merger = EventMerger(ev.rearm_s)
-        self._ratelog = RateLimitedLog(log, config.supervision.log_interval_s)
-        self._error_rate = ErrorRate()
+        self.mute_budget = MuteBudget(sup.mute_budget_s, sup.mute_window_s)
+        self.reset_guard = ResetGuard()
 
         self.state = DaemonState.STARTING
         self.last_stop_reason: StopReason | None = None
@@ -165,13 +152,6 @@ class Daemon:
         self.on_sample: Callable[[Step], object] | None = None
         """Called with every completed cycle's step once the daemon has handled it (after its
         stop frame, if any): a tool's or a test's view of the decision stream."""
-        self.counts: Counter[str] = Counter()
-        self.profile = 0
-        self._profiles: dict[int, DetectorState] = {}
-        self._fresh = Detector(self.n_joints, config.detector).export_state()
-        self.learning_interrupted: list[int] = []
-        self.commissioning: dict[int, Commissioning] = {}
-        """Per profile, its first learning: the reference of the wear alert (metrics)."""
         self.samples = 0
         """Paired samples, armed or not (the detector counts only those it tests)."""
         self.metrics_error: str | None = None
@@ -181,48 +161,18 @@ class Daemon:
         self._armed = False
         self._last_sample_at = 0.0
         self._mute_until: float | None = None
-        sup = config.supervision
-        self.mute_budget = MuteBudget(sup.mute_budget_s, sup.mute_window_s)
-        self._stop_counter = 0
-        self._stop_queue: deque[tuple[float, _StopEvent, can.Message]] = deque()
-        self._stop_event: _StopEvent | None = None  # the latest stop sent or attempted
-        self._pending_stop: _StopEvent | None = None  # not (completely) sent yet: retried
-        self._stop_retry_at = 0.0
-        self._last_stop_sent = False
-        # Bus supervision from the sends (see _send_failed). An outage lasts from its bus fault
-        # to the next successful send; it is one bus fault.
-        self.bus_works = False  # the last send succeeded
-        self.bus_broken = False  # neither receiving nor sending: the loop replaces the bus
-        self.bus_broken_reason = ""
-        self._bus_down = False  # the loop has no bus (reconnecting): sends cannot work
-        self._send_fail_run = 0
-        self._last_rx = 0.0  # clock time of the last received frame, or of the bus opening
-        self._outage = False
-        self._outage_seen = -float("inf")  # the latest bus-fault finding
-        self._pending_bus_fault: str | None = None  # raised by the next poll()
-        self._status_counter = 0
-        self._counters_counter = 0
-        self._status_period = 1.0 / pc.status_rate_hz
-        self._counters_period = 1.0 / pc.counters_rate_hz
-        self._next_status = 0.0
-        self._next_counters = 0.0
-        self._next_save = 0.0
-        self._saved: DetectorState | None = None
-        self._saved_key: tuple[int, DetSensitivity] | None = None
+        self._mute_left = sup.mute_budget_s  # as of the last status frame
+        self._last_stop_sent = False  # whether the last transition's stop reached the bus
         self._seen_rejects = 0
         self._seen_time_anomalies = 0
         self._seen_conflicts = 0
-        self._state_rejected = 0  # profile files refused at start
         self._seen_late = 0
+        self._conflict_rate = ErrorRate()
         self._late_conflict_at = -math.inf  # the last frame that contradicted an emitted cycle
         self._collision_stop_at = -math.inf  # the last collision stop sent
         self._suspect_counted = True
-        self._mute_left = config.supervision.mute_budget_s  # as of the last status frame
-        self._conflict_rate = ErrorRate()
-        self.reset_guard = ResetGuard()
         self._last_stamp = 0.0  # the frame stamp of the last sample (what events report)
         self._last_placed = 0.0  # its placed time (the detector's)
-        self._poll_due = 0.0  # poll() does nothing before this clock time (see _wake)
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -230,44 +180,22 @@ class Daemon:
     def detector(self) -> Detector:
         return self.pipeline.detector
 
+    @property
+    def profile(self) -> int:
+        """The active profile."""
+        return self.profiles.active
+
     def start(self, now: float) -> None:
         """Load the learned state and go from STARTING to IDLE (call once the bus is open)."""
-        if self.store is not None:
-            report = self.store.load(self.config.protocol.n_profiles)
-            self._profiles = dict(report.states)
-            self.profile = report.active_profile
-            self.learning_interrupted = list(report.interrupted)
-            self.counts["state_corrupt"] += len(report.corrupt)
-            self.counts["state_stale"] += len(report.stale)
-            # profiles that run from Coll_bias0 although a file was there (daemon.json only
-            # picks the active profile: its loss rejects no learned state)
-            self._state_rejected = (
-                sum(p.name.startswith("profile-") for p in report.corrupt)
-                + len(report.stale)
-                + len(report.errors)
-            )
-            self.counts["learning_interrupted"] += len(report.interrupted)
-            self.commissioning = self.store.load_commissioning(self.config.protocol.n_profiles)
+        self.profiles.load(self.detector, self.counts, now)
         if self._freshness_error is not None:
             self.counts["freshness_corrupt"] += 1
             log.error("command freshness: %s", self._freshness_error)
         if self.validator.auth is not None:
             log.info("commands authenticated; last freshness %d", self.validator.freshness)
-        state = self._profiles.get(self.profile)
-        if state is not None:
-            self.detector.restore_state(state)
-            self._saved = self.detector.export_state()
-            self._saved_key = (self.detector.bias_generation, self.detector.sensitivity)
-            log.info(
-                "profile %d: learned state loaded (bias generation %d)",
-                self.profile,
-                state.bias_generation,
-            )
-        self._next_save = now + self.config.state.save_interval_s
-        self._last_rx = now
+        self.bus.received(now)
         self._apply(Input.READY, now)
-        self._next_status = now
-        self._next_counters = now
+        self.heartbeat.start(now)
 
     def _command_validator(self, config: RobotConfig, persist: bool) -> CommandValidator:
         """The command rule; with ``protocol.command.auth_key_file``, authenticated, its
@@ -299,17 +227,13 @@ class Daemon:
         """Final state save and event flush (SIGTERM); synchronous."""
         self.recorder.flush()
         self.worker.drain()
-        if self.store is not None:
-            state = self.detector.export_state()
-            self.store.save(self.profile, state, self._wall())
-            self.store.save_active(self.profile)
+        self.profiles.save_now(self.detector)
         self.worker.close()
         log.info("stopped: %s", self.status_line())
 
     # --- frames ----------------------------------------------------------------------------
-
     def handle_message(self, msg: can.Message, now: float) -> None:
-        self._last_rx = now
+        self.bus.received(now)
         if msg.is_error_frame:
             self._on_error_frame(msg, now)
             return
@@ -333,7 +257,7 @@ class Daemon:
             self._log_reject(now)
         if pipeline.pairer.conflicts != self._seen_conflicts:
             self._on_conflict(now)
-        if pipeline.pairer.fault and self._armed and self.state in _SUPERVISED:
+        if pipeline.pairer.fault and self._armed and self.state in SUPERVISED:
             self.fault(
                 StopReason.FAULT_INPUT_LOSS,
                 now,
@@ -465,7 +389,7 @@ class Daemon:
             event = Input.SAMPLE_ARMED
         # Hot path: a sample that confirms the running state changes nothing (as transition()
         # says for it); skip building the transition.
-        if _SAMPLE_STATE[event] is not self.state:
+        if SAMPLE_STATE[event] is not self.state:
             self._apply(event, now)
         if d is not None and self.margins is not None:  # after the stop: never delays it
             self.margins.add(d.ratio)
@@ -477,8 +401,7 @@ class Daemon:
         except FrameRejected as exc:
             self.counts["commands_rejected"] += 1
             self._ratelog.log(logging.WARNING, "command", now, "command rejected: %s", exc)
-            self._next_status = now
-            self._wake(now)
+            self._report_soon(now)
             return
         if command.code is CommandCode.MUTE and self._mute_over_budget(now):
             sup = self.config.supervision
@@ -490,8 +413,7 @@ class Daemon:
                 sup.mute_budget_s,
                 sup.mute_window_s,
             )
-            self._next_status = now
-            self._wake(now)
+            self._report_soon(now)
             return
         tr = self._apply(_COMMAND_INPUT[command.code], now, argument=command.argument)
         if Action.REFUSE in tr.actions:
@@ -506,8 +428,7 @@ class Daemon:
                 command.argument,
                 self.state.name,
             )
-        self._next_status = now  # the sender sees the result in the next status frame
-        self._wake(now)
+        self._report_soon(now)  # the sender sees the result in the next status frame
 
     def _mute_over_budget(self, now: float) -> bool:
         """A MUTE the state machine would start, with nothing left of the mute budget."""
@@ -517,35 +438,18 @@ class Daemon:
         return starts and self.mute_budget.left(now) <= 0
 
     def _on_error_frame(self, msg: can.Message, now: float) -> None:
-        self.counts["error_frames"] += 1
-        kind = classify_error_frame(msg)
-        rate = self._error_rate.add(now)
-        self._ratelog.log(
-            logging.WARNING,
-            "errframe",
-            now,
-            "CAN error frame (%s, class 0x%X, data %s)",
-            kind.value,
-            msg.arbitration_id,
-            bytes(msg.data).hex(),
-        )
-        limit = self.config.supervision.error_frames_fault
-        if kind is ErrorKind.BUS_OFF:
-            self.counts["bus_off"] += 1
-            self.bus_fault(now, "bus-off")
-        elif limit and rate >= limit:
-            self.bus_fault(now, f"{rate} error frames within 1 s")
+        detail = self.bus.error_frame(msg, now)
+        if detail is not None:
+            self.bus_fault(now, detail)
 
     # --- faults (also called by the loop) --------------------------------------------------
 
     def bus_fault(self, now: float, detail: str) -> None:
         """A bus fault (FAULT_BUS). Further findings of the same outage (until a send succeeds
         again, or a RESET) are logged, not counted as faults again."""
-        self._outage_seen = now
-        if self._outage and (self.state in _LATCHED or not self._armed):
+        if not self.bus.finding(now) and (self.state in LATCHED or not self._armed):
             self._ratelog.log(logging.ERROR, "bus-outage", now, "bus still failing: %s", detail)
             return
-        self._outage = True
         self.counts["bus_faults"] += 1
         if not self._armed:
             # The FAULT reaction applies only while armed (a robot with its drives off cannot
@@ -564,18 +468,12 @@ class Daemon:
     def bus_lost(self, now: float) -> None:
         """The loop closed the bus and is reconnecting: sends fail until :meth:`bus_opened`
         (they are still counted), and they say nothing more about the bus."""
-        self._bus_down = True
-        self.bus_works = False
+        self.bus.lost()
 
     def bus_opened(self, now: float) -> None:
         """A new bus is open: judge it afresh, and send a pending stop frame at once."""
-        self._bus_down = False
-        self.bus_works = False
-        self.bus_broken = False
-        self.bus_broken_reason = ""
-        self._send_fail_run = 0
-        self._last_rx = now
-        self._stop_retry_at = now
+        self.bus.opened(now)
+        self.stops.retry_now(now)
         self._wake(now)
 
     def internal_error(self, now: float, exc: BaseException) -> None:
@@ -635,14 +533,13 @@ class Daemon:
             )
         if Action.CLEAR_STOP in actions:
             self.last_stop_reason = None
-            self._outage = False  # a bus still failing after a RESET is a new bus fault
-            pending = self._pending_stop
-            if pending is not None:
-                self._pending_stop = None
+            self.bus.end_outage()  # a bus still failing after a RESET is a new bus fault
+            dropped = self.stops.drop_pending()
+            if dropped is not None:
                 self.counts["stops_dropped"] += 1
                 log.warning(
                     "RESET: the pending stop (%s) is dropped; it never reached a bus",
-                    pending.reason.name,
+                    dropped.reason.name,
                 )
         if Action.RESTART_DETECTOR in actions:
             self.pipeline.restart()
@@ -653,7 +550,7 @@ class Daemon:
         if Action.APPLY_ADAPT in actions:
             self.pipeline.request_adapt()
         if Action.APPLY_PROFILE in actions:
-            self._switch_profile(argument, now)
+            self.profiles.switch(argument, self.detector)
         if Action.RECORD in actions:
             self._record(event, before, reason, decision, detail, now)
         if tr.state is not before:
@@ -662,23 +559,20 @@ class Daemon:
 
     def _changed(self, before: DaemonState, after: DaemonState, now: float) -> None:
         self.state = after
-        self._next_status = now  # report state changes at once
-        self._wake(now)
-        level = (
-            logging.WARNING
-            if after in (DaemonState.COLLISION, DaemonState.FAULT)
-            else (logging.INFO)
-        )
+        self._report_soon(now)  # report state changes at once
+        level = logging.WARNING if after in LATCHED else logging.INFO
         log.log(level, "state %s -> %s", before.name, after.name)
 
     def _stop(self, mask: int, reason: StopReason, now: float) -> None:
+        """SEND_STOP: the stop frame, unless ``mode: observe`` or the fault's reaction is
+        ``report`` (counted as suppressed)."""
         if reason is StopReason.COLLISION:
             send = not self.observe
         else:
             send = not self.observe and self._reaction(reason) is Reaction.STOP
         self.last_stop_reason = reason
-        self._last_stop_sent = send
         if not send:
+            self._last_stop_sent = False
             self.counts["stops_suppressed"] += 1
             log.warning(
                 "would stop (%s, joints mask 0x%X): not sent (%s)",
@@ -687,65 +581,7 @@ class Daemon:
                 "observe mode" if self.observe else "reaction: report",
             )
             return
-        counter = self._stop_counter
-        self._stop_counter = (counter + 1) % 16
-        # The first copy is encoded and sent alone, before anything else; the repeats after.
-        sent = self._transmit(
-            self.protocol.encode_stop(StopFrame(mask, reason, counter, 0)), now, stop=True
-        )
-        event = _StopEvent(mask, reason, counter, now)
-        self._stop_event = event
-        self._last_stop_sent = sent
-        self._wake(now)
-        if sent:
-            self._pending_stop = None  # superseded: this stop reached the bus
-            self._stop_delivered(event, now)
-            log.warning("STOP sent: %s, joints mask 0x%X", reason.name, mask)
-            return
-        self.counts["stops_failed"] += 1
-        self._pending_stop = event
-        self._stop_retry_at = now + STOP_RETRY_S
-        self._ratelog.log(
-            logging.ERROR,
-            "stop-failed",
-            now,
-            "STOP NOT SENT: %s, joints mask 0x%X; pending until a bus takes it",
-            reason.name,
-            mask,
-        )
-
-    def _stop_delivered(self, event: _StopEvent, now: float) -> None:
-        """The first copy of ``event`` was sent: count it and schedule its K−1 repeats."""
-        if not event.delivered:
-            event.delivered = True
-            self.counts["stops_sent"] += 1
-        pc = self.config.protocol
-        encode = self.protocol.encode_stop
-        for k in range(1, pc.stop_repeats):
-            msg = encode(StopFrame(event.mask, event.reason, event.counter, k))
-            self._stop_queue.append((now + k * pc.stop_interval_s, event, msg))
-        if pc.stop_interval_s == 0:
-            self._send_due_stops(now)
-
-    def _retry_stop(self, now: float) -> None:
-        event = self._pending_stop
-        assert event is not None
-        msg = self.protocol.encode_stop(StopFrame(event.mask, event.reason, event.counter, 0))
-        if not self._transmit(msg, now, stop=True):
-            self._stop_retry_at = now + STOP_RETRY_S
-            return
-        self._pending_stop = None
-        self.counts["stops_resent"] += 1
-        late = not event.delivered
-        self._stop_delivered(event, now)
-        self._wake(now)
-        log.warning(
-            "STOP sent%s: %s, joints mask 0x%X (%.3f s after it was due)",
-            " (late)" if late else " again (its repeats had failed)",
-            event.reason.name,
-            event.mask,
-            now - event.since,
-        )
+        self._last_stop_sent = self.stops.send(mask, reason, now)
 
     def _reaction(self, reason: StopReason) -> Reaction:
         sup = self.config.supervision
@@ -756,75 +592,6 @@ class Daemon:
         if reason is StopReason.FAULT_FOREIGN_TX:
             return sup.foreign_tx_reaction
         return sup.internal_fault_reaction
-
-    def _transmit(self, msg: can.Message, now: float, *, stop: bool = False) -> bool:
-        try:
-            self._send(msg)
-        except (can.CanError, OSError) as exc:
-            self._send_failed(now, exc, stop)
-            return False
-        if not self.bus_works:
-            self._send_ok(now)
-        elif self._outage and now - self._outage_seen >= OUTAGE_QUIET_S:
-            self._outage = False  # a bus-off or error-rate outage: the bus sends and is quiet
-        return True
-
-    def _send_failed(self, now: float, exc: BaseException, stop: bool) -> None:
-        """Count a failed send and judge the bus.
-
-        The rule: ``supervision.send_failures_fault`` consecutive failed sends, or one failed
-        send while nothing was received for ``supervision.input_timeout_s`` (since the last
-        frame or the bus opening), make the bus *broken*: it can neither send nor receive. That
-        is a bus fault, and the loop replaces the bus (reconnect backoff). A stop frame that
-        cannot be sent is a bus fault in any case. The fault is raised by the next
-        :meth:`poll` (never from inside a transition)."""
-        self.counts["send_failures"] += 1
-        self.bus_works = False
-        self._poll_due = 0.0
-        self._ratelog.log(logging.ERROR, "send", now, "send failed: %s", exc)
-        if self._bus_down:
-            return  # no bus: the loop is reconnecting; this says nothing new
-        self._send_fail_run += 1
-        detail = f"stop frame could not be sent: {exc}" if stop else None
-        sup = self.config.supervision
-        silent = now - self._last_rx
-        if not self.bus_broken and (
-            self._send_fail_run >= sup.send_failures_fault or silent >= sup.input_timeout_s
-        ):
-            self.bus_broken = True
-            self.bus_broken_reason = (
-                f"{self._send_fail_run} consecutive sends failed"
-                if self._send_fail_run >= sup.send_failures_fault
-                else f"a send failed and nothing was received for {silent:.3f} s"
-            ) + f" (last: {exc})"
-            detail = f"bus broken: {self.bus_broken_reason}"
-        if detail is not None and self._pending_bus_fault is None:
-            self._pending_bus_fault = detail
-
-    def _send_ok(self, now: float) -> None:
-        """The first successful send after failures (or on a new bus): the bus works."""
-        self.bus_works = True
-        self._send_fail_run = 0
-        if self.bus_broken:
-            self.bus_broken = False
-            log.warning("the bus sends again")
-        self._outage = False
-        if self._pending_stop is not None:
-            self._stop_retry_at = now  # at once, in this poll or the next
-            self._wake(now)
-
-    def _send_due_stops(self, now: float) -> None:
-        queue = self._stop_queue
-        while queue and queue[0][0] <= now:
-            _, event, msg = queue.popleft()
-            if self._transmit(msg, now, stop=True) or event is not self._stop_event:
-                continue  # sent, or a repeat of an older, superseded stop
-            # A repeat of the latest stop failed: the stop is pending again, with all K copies
-            # (the receiver ignores copies of a counter it has acted on).
-            self._stop_queue = queue = deque(e for e in queue if e[1] is not event)
-            if self._pending_stop is None:
-                self._pending_stop = event
-                self._stop_retry_at = now + STOP_RETRY_S
 
     def _record(
         self,
@@ -850,11 +617,11 @@ class Daemon:
             "reason": reason.name if reason else None,
             "state_before": before.name,
             "state_after": self.state.name,
-            "profile": self.profile,
+            "profile": self.profiles.active,
             "detail": detail,
             "wall_time": self._wall(),
             "stop_sent": self._last_stop_sent,
-            "stop_pending": self._pending_stop is not None,
+            "stop_pending": self.stops.pending is not None,
         }
         # The event's time is the frame stamp a user finds in a candump log; its pre- and
         # post-window run on the placed time (a stepped stamp cannot stretch them).
@@ -878,41 +645,6 @@ class Daemon:
             )
         self.recorder.trigger(kind, stamp, placed, now, meta)
 
-    def _switch_profile(self, profile: int, now: float) -> None:
-        if profile == self.profile:
-            return
-        det = self.detector
-        current = det.export_state()
-        self._profiles[self.profile] = current
-        self._save(self.profile, current)
-        new = self._profiles.get(profile, self._fresh)
-        det.restore_state(new)
-        self.profile = profile
-        self._saved = det.export_state()
-        self._saved_key = (det.bias_generation, det.sensitivity)
-        store = self.store
-        if store is not None:
-            self.worker.submit(lambda: store.save_active(profile))
-        log.info("profile %d active (bias generation %d)", profile, new.bias_generation)
-
-    def _save(self, profile: int, state: DetectorState) -> None:
-        store = self.store
-        if store is None:
-            return
-        wall = self._wall()
-        self.worker.submit(lambda: store.save(profile, state, wall))
-        if (
-            profile not in self.commissioning
-            and state.bias_generation >= 1
-            and all(j.learned for j in state.joints)
-        ):
-            # The profile's first learning: the reference its wear is measured against.
-            self.commissioning[profile] = Commissioning(
-                tuple(j.coll_ident for j in state.joints), state.bias_generation, wall
-            )
-            records = dict(self.commissioning)
-            self.worker.submit(lambda: store.save_commissioning(records))
-
     # --- timers ----------------------------------------------------------------------------
 
     def poll(self, now: float) -> None:
@@ -920,30 +652,32 @@ class Daemon:
         if now < self._poll_due:
             return
         self._poll(now)
-        self._poll_due = min(self.next_deadline(now), now + 0.05)
+        self._poll_due = min(self.next_deadline(now), now + POLL_MAX_S)
 
     @property
     def poll_due(self) -> float:
-        """The clock time by which :meth:`poll` must run again: at most 50 ms after the last
-        poll, earlier when a timer is due (the loop's receive timeout ends there)."""
+        """The clock time by which :meth:`poll` must run again: at most :data:`POLL_MAX_S`
+        after the last poll, earlier when a timer is due (the loop's receive timeout ends
+        there)."""
         return self._poll_due
 
     def _wake(self, now: float) -> None:
         """A timer was set or moved earlier: the next poll() must run."""
         self._poll_due = now
 
+    def _report_soon(self, now: float) -> None:
+        self.heartbeat.soon(now)
+        self._wake(now)
+
     def _poll(self, now: float) -> None:
-        if self._stop_queue:
-            self._send_due_stops(now)
-        if self._pending_stop is not None and not self._bus_down and now >= self._stop_retry_at:
-            self._retry_stop(now)
-        if self.bus_broken and self.state not in _LATCHED and not self._bus_down:
-            # Reset while the bus is still broken: a new fault (not the same latched outage).
-            self._pending_bus_fault = f"bus still broken: {self.bus_broken_reason}"
-        self._raise_pending_bus_fault(now)
+        bus = self.bus
+        self.stops.poll(now, bus_down=bus.down)
+        if self.state not in LATCHED:
+            bus.still_broken()
+        self._raise_bus_fault(now)
         if (
             self._armed
-            and self.state in _SUPERVISED
+            and self.state in SUPERVISED
             and now - self._last_sample_at > self.config.supervision.input_timeout_s
         ):
             self.fault(
@@ -954,51 +688,29 @@ class Daemon:
         if self._mute_until is not None and now >= self._mute_until:
             log.warning("mute time limit reached")
             self._apply(Input.MUTE_EXPIRED, now)
-        if now >= self._next_status:
-            self._next_status = now + self._status_period
-            self._mute_left = self.mute_budget.left(now)
-            self._transmit(self.encode_status(), now)
-        if now >= self._next_counters:
-            self._next_counters = now + self._counters_period
-            self._transmit(self.encode_counters(), now)
-        self._raise_pending_bus_fault(now)  # from a send of this poll
+        self.heartbeat.poll(now)
+        self._raise_bus_fault(now)  # from a send of this poll
         self.recorder.poll(now)
-        self._maybe_save(now)
+        self.profiles.maybe_save(self.detector, now)
 
-    def _raise_pending_bus_fault(self, now: float) -> None:
-        # One read into a local: the compiled build checks an attribute against the type it
-        # was narrowed to, and bus_fault() may set it again (a send that fails).
-        detail = self._pending_bus_fault
+    def _raise_bus_fault(self, now: float) -> None:
+        detail = self.bus.take_fault()
         if detail is not None:
-            self._pending_bus_fault = None
             self.bus_fault(now, detail)
 
     def next_deadline(self, now: float) -> float:
         """The clock time by which :meth:`poll` must run again."""
-        deadline = min(self._next_status, self._next_counters, self._next_save)
-        if self._stop_queue:
-            deadline = min(deadline, self._stop_queue[0][0])
-        if self._pending_stop is not None and not self._bus_down:
-            deadline = min(deadline, self._stop_retry_at)
+        deadline = min(
+            self.heartbeat.deadline(),
+            self.profiles.deadline(),
+            self.stops.deadline(bus_down=self.bus.down),
+        )
         if self._mute_until is not None:
             deadline = min(deadline, self._mute_until)
-        if self._armed and self.state in _SUPERVISED:
+        if self._armed and self.state in SUPERVISED:
             timeout = self.config.supervision.input_timeout_s
             deadline = min(deadline, self._last_sample_at + timeout + 1e-4)
         return deadline
-
-    def _maybe_save(self, now: float) -> None:
-        det = self.detector
-        key = (det.bias_generation, det.sensitivity)
-        if key == self._saved_key and now < self._next_save:
-            return
-        self._next_save = now + self.config.state.save_interval_s
-        self._saved_key = key
-        state = det.export_state()
-        if state != self._saved:
-            self._saved = state
-            self._profiles[self.profile] = state
-            self._save(self.profile, state)
 
     # --- status ----------------------------------------------------------------------------
 
@@ -1008,21 +720,21 @@ class Daemon:
             state=self.state,
             sensitivity=SensitivityState[det.sensitivity.name],
             armed=self._armed,
-            profile=self.profile,
+            profile=self.profiles.active,
             bias_generation=det.bias_generation,
-            counter=self._status_counter,
+            counter=self.heartbeat.status_counter,
             last_stop_reason=self.last_stop_reason,
             last_command_counter=self.validator.last_seen_counter,
             last_command_result=self.validator.last_result,
             incomplete_run=self.pipeline.pairer.consecutive_incomplete,
-            state_rejected=self._state_rejected > 0,
+            state_rejected=self.profiles.rejected > 0,
             mute_budget_used=self._mute_left <= 0.0,
         )
 
-    def encode_status(self) -> can.Message:
-        msg = self.protocol.encode_status(self.status())
-        self._status_counter = (self._status_counter + 1) % 16
-        return msg
+    def _status_at(self, now: float) -> Status:
+        """The status frame's content at ``now`` (the heartbeat's)."""
+        self._mute_left = self.mute_budget.left(now)
+        return self.status()
 
     def counters(self) -> StatusCounters:
         p = self.pipeline
@@ -1031,40 +743,34 @@ class Daemon:
             frames=p.frames + self.validator.accepted + sum(self.validator.rejected.values()),
             rejected=p.rejected_total + sum(self.validator.rejected.values()),
             incomplete=stats.incomplete + stats.missed,
-            counter=self._counters_counter,
+            counter=self.heartbeat.counters_counter,
             time_anomalies=p.timebase.total,
         )
-
-    def encode_counters(self) -> can.Message:
-        msg = self.protocol.encode_counters(self.counters())
-        self._counters_counter = (self._counters_counter + 1) % 16
-        return msg
 
     def status_line(self) -> str:
         """One human line (systemd STATUS=, logs)."""
         det = self.detector
-        stats = self.pipeline.pairer.stats()
-        mute = ""
-        if self._mute_until is not None:
-            mute = " (muted)"
-        pending = self._pending_stop
+        pipeline = self.pipeline
+        stats = pipeline.pairer.stats()
+        mute = " (muted)" if self._mute_until is not None else ""
+        pending = self.stops.pending
         counts = self.counts
         return (
-            f"{self.state.name}{mute} armed={int(self._armed)} profile={self.profile} "
+            f"{self.state.name}{mute} armed={int(self._armed)} profile={self.profiles.active} "
             f"sensitivity={det.sensitivity.name} bias_gen={det.bias_generation} "
             f"stop={self.last_stop_reason.name if self.last_stop_reason else '-'} "
-            f"frames={self.pipeline.frames} rejected={self.pipeline.rejected_total} "
+            f"frames={pipeline.frames} rejected={pipeline.rejected_total} "
             f"incomplete={stats.incomplete + stats.missed} "
-            f"time_anomalies={self.pipeline.timebase.total} "
-            f"conflicts={self.pipeline.pairer.conflicts} suspect_trips={counts['suspect_trips']} "
+            f"time_anomalies={pipeline.timebase.total} "
+            f"conflicts={pipeline.pairer.conflicts} suspect_trips={counts['suspect_trips']} "
             f"mute_left={self._mute_left:.0f}s "
-            f"state_rejected={self._state_rejected} "
+            f"state_rejected={self.profiles.rejected} "
             f"errors={counts['error_frames']} faults="
             f"{sum(v for k, v in counts.items() if k.startswith('fault_'))} "
             f"bus_faults={counts['bus_faults']} "
             f"stops_sent={counts['stops_sent']} stops_failed={counts['stops_failed']} "
             f"send_failures={counts['send_failures']}"
             + (f" stop_pending={pending.reason.name}" if pending is not None else "")
-            + (" bus=broken" if self.bus_broken else "")
+            + (" bus=broken" if self.bus.broken else "")
             + (" metrics=unavailable" if self.metrics_error is not None else "")
         )

@@ -51,16 +51,17 @@ class IoWorker:
         self.done = 0
         self._threaded = threaded
         self._queue: queue.Queue[Callable[[], object] | None] = queue.Queue()
-        self._thread: threading.Thread | None = None
-        if threaded:
-            self._thread = threading.Thread(target=self._run, name="vcs-edge-io", daemon=True)
-            self._thread.start()
+        self._thread: threading.Thread | None = None  # started by the first job
 
     def submit(self, job: Callable[[], object]) -> None:
-        if self._threaded:
-            self._queue.put(job)
-        else:
+        if not self._threaded:
             self._do(job)
+            return
+        if self._thread is None:
+            thread = threading.Thread(target=self._run, name="vcs-edge-io", daemon=True)
+            thread.start()
+            self._thread = thread
+        self._queue.put(job)
 
     def drain(self, timeout: float = 10.0) -> bool:
         """Wait until every submitted job has run (True) or ``timeout`` passed."""

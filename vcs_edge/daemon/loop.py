@@ -13,7 +13,7 @@ exponential backoff while the watchdog keeps being fed by this loop.
 
 A bus can also break without a receive failure (SocketCAN after ``ip link del`` once its one
 ENODEV is gone: ``recv`` returns ``None`` for ever, every ``send`` fails). The daemon judges the
-bus from its sends (:attr:`Daemon.bus_broken`: ``supervision.send_failures_fault`` failed sends
+bus from its sends (:attr:`BusHealth.broken`: ``supervision.send_failures_fault`` failed sends
 in a row, or a failed send while nothing was received for ``input_timeout_s``); the loop then
 keeps the broken bus in service for the backoff delay (it may recover: a link set up again) and
 replaces it with a new one if it is still broken. A reconnect counts (:attr:`reconnects`) and
@@ -276,18 +276,18 @@ class DaemonLoop:
                         tele.stop_seen(now, self._stop_sent_at)
                 if done >= tele.next_publish:
                     tele.publish(done)
-            if daemon.bus_broken or self._reopen_at is not None or self._probation:
+            if daemon.bus.broken or self._reopen_at is not None or self._probation:
                 self._supervise_bus(now)
             self._housekeeping(now)
 
     def _supervise_bus(self, now: float) -> None:
         """Prove a new bus, or replace a broken one after the backoff delay."""
         daemon = self.daemon
-        if not daemon.bus_broken:
+        if not daemon.bus.broken:
             if self._reopen_at is not None:
                 self._reopen_at = None
                 log.warning("the broken bus works again; it is kept")
-            if daemon.bus_works:
+            if daemon.bus.works:
                 self._backoff.reset()
                 if self._probation:
                     self._probation = False
@@ -297,7 +297,7 @@ class DaemonLoop:
         if self._reopen_at is None:
             delay = self._backoff.next_delay()
             self._reopen_at = now + delay
-            log.error("%s; a new bus in %.2f s", daemon.bus_broken_reason, delay)
+            log.error("%s; a new bus in %.2f s", daemon.bus.broken_reason, delay)
             return
         if now >= self._reopen_at:
             self.replaced += 1
@@ -307,7 +307,7 @@ class DaemonLoop:
         """Whether the loop feeds the systemd watchdog (see the module docstring)."""
         if self._consecutive_errors >= UNHEALTHY_AFTER:
             return False
-        return not (self._bus is not None and self.daemon.bus_broken and self._reopen_at is None)
+        return not (self._bus is not None and self.daemon.bus.broken and self._reopen_at is None)
 
     def _housekeeping(self, now: float) -> None:
         """Watchdog and STATUS=, only from this loop, only while it is healthy."""

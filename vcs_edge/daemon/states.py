@@ -63,8 +63,11 @@ class Transition:
 S = DaemonState
 A = Action
 _RUNNING = (S.IDLE, S.MONITORING, S.LEARNING)
-_LATCHED = (S.COLLISION, S.FAULT)
-_SAMPLE_STATE = {
+LATCHED = (S.COLLISION, S.FAULT)
+"""Held until RESET: the robot was stopped (or, reaction ``report``, told of the fault)."""
+SUPERVISED = (S.MONITORING, S.LEARNING, S.MUTED)
+"""Where an armed robot's input must keep coming: a silence is FAULT_INPUT_LOSS."""
+SAMPLE_STATE = {
     Input.SAMPLE_UNARMED: S.IDLE,
     Input.SAMPLE_ARMED: S.MONITORING,
     Input.SAMPLE_LEARNING: S.LEARNING,
@@ -76,7 +79,13 @@ def _t(state: DaemonState, *actions: Action) -> Transition:
 
 
 def transition(state: DaemonState, event: Input, *, observe: bool = False) -> Transition:
-    """The next state and the actions for ``event`` in ``state``."""
+    """The next state and the actions for ``event`` in ``state`` (a lookup: :func:`rule`,
+    tabled once, because the daemon asks on every sample)."""
+    return _TABLE[state, event, observe]
+
+
+def rule(state: DaemonState, event: Input, *, observe: bool = False) -> Transition:
+    """The rules of the module docstring, one ``if`` each."""
     if state is S.STARTING:
         if event is Input.READY:
             return _t(S.IDLE)
@@ -103,9 +112,9 @@ def transition(state: DaemonState, event: Input, *, observe: bool = False) -> Tr
             return _t(state, A.SEND_STOP, A.RECORD)  # SEND_STOP is suppressed by the daemon
         return _t(S.COLLISION, A.SEND_STOP, A.RECORD)
 
-    if event in _SAMPLE_STATE:
+    if event in SAMPLE_STATE:
         if state in _RUNNING:
-            return _t(_SAMPLE_STATE[event])
+            return _t(SAMPLE_STATE[event])
         return _t(state)  # latched or muted: samples do not change the state
 
     if event is Input.RESET:
@@ -126,7 +135,7 @@ def transition(state: DaemonState, event: Input, *, observe: bool = False) -> Tr
     if event in (Input.UNMUTE, Input.MUTE_EXPIRED):
         if state is S.MUTED:
             return _t(S.IDLE, A.END_MUTE)
-        if event is Input.UNMUTE and state in _LATCHED:
+        if event is Input.UNMUTE and state in LATCHED:
             return _t(state, A.REFUSE)
         return _t(state)
 
@@ -143,3 +152,11 @@ def transition(state: DaemonState, event: Input, *, observe: bool = False) -> Tr
     if event is Input.READY:
         return _t(state)
     raise AssertionError(f"unhandled input {event}")  # pragma: no cover
+
+
+_TABLE: dict[tuple[DaemonState, Input, bool], Transition] = {
+    (state, event, observe): rule(state, event, observe=observe)
+    for state in DaemonState
+    for event in Input
+    for observe in (False, True)
+}

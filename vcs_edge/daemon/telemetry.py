@@ -181,7 +181,7 @@ class Telemetry:
             (("sent",), float(d.journal.sent)),
             (("failed",), float(d.journal.failed)),
         ]
-        store = d.store
+        store = d.profiles.store
         one(mc.SAVES, store.saves if store is not None else 0)
         one(mc.SAVE_FAILURES, store.failures if store is not None else 0)
         self._joints(v, now)
@@ -203,7 +203,7 @@ class Telemetry:
         names = [str(j + 1) for j in range(d.n_joints)]
         v[mc.COLL_IDENT.name] = [((n,), j.coll_ident) for n, j in zip(names, learned, strict=True)]
         v[mc.APPLIED_BIAS.name] = [((n,), j.applied) for n, j in zip(names, learned, strict=True)]
-        reference = d.commissioning.get(d.profile)
+        reference = d.profiles.commissioning.get(d.profile)
         if reference is not None:
             v[mc.COMMISSIONING.name] = [
                 ((n,), c) for n, c in zip(names, reference.coll_ident, strict=True)
