@@ -20,9 +20,7 @@ guard, the mute budget and the event recorder.
 
 from __future__ import annotations
 
-import functools
 import logging
-import math
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -31,24 +29,24 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from vcs_edge import __version__
-from vcs_edge.command_auth import freshness_file, load_key
 from vcs_edge.config import Mode, Reaction, RobotConfig
 from vcs_edge.daemon.bus_health import BusHealth
+from vcs_edge.daemon.commands import COMMAND_INPUT, command_validator
 from vcs_edge.daemon.events import EventRecorder, IoWorker
 from vcs_edge.daemon.heartbeat import Heartbeat
+from vcs_edge.daemon.input_watch import InputWatch
 from vcs_edge.daemon.journal import JournalEvents
-from vcs_edge.daemon.mute import MuteBudget
+from vcs_edge.daemon.mute import Mute, MuteBudget
 from vcs_edge.daemon.profiles import Profiles
 from vcs_edge.daemon.reset_guard import ResetGuard
 from vcs_edge.daemon.states import LATCHED, SAMPLE_STATE, SUPERVISED, Action, Input, transition
 from vcs_edge.daemon.stop_sender import StopSender
-from vcs_edge.daemon.supervisor import ErrorRate, RateLimitedLog
+from vcs_edge.daemon.supervisor import RateLimitedLog
 from vcs_edge.detector import Decision, Detector
 from vcs_edge.detector import SensitivityState as DetSensitivity
 from vcs_edge.frames import (
     CommandCode,
     CommandResult,
-    CommandValidator,
     DaemonState,
     FrameRejected,
     SensitivityState,
@@ -64,17 +62,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("vcs_edge.daemon")
 
-SUSPECT_WINDOW_S = 0.1
-"""How close a collision stop and a contradicted sample must be to mark the stop suspect."""
 POLL_MAX_S = 0.05  # poll() runs at least this often (the loop's receive timeout)
 _LEARNING = (DetSensitivity.INIT, DetSensitivity.LEARNING)
-_COMMAND_INPUT = {
-    CommandCode.ADAPT_REQ: Input.ADAPT_REQ,
-    CommandCode.RESET: Input.RESET,
-    CommandCode.MUTE: Input.MUTE,
-    CommandCode.UNMUTE: Input.UNMUTE,
-    CommandCode.PROFILE: Input.PROFILE,
-}
 
 
 def joint_mask(decision: Decision) -> int:
@@ -102,8 +91,9 @@ class Daemon:
         pc = config.protocol
         sup = config.supervision
         self.worker = worker if worker is not None else IoWorker()
-        self._freshness_error: str | None = None
-        self.validator = self._command_validator(config, persist)
+        self.validator, self._freshness_error = command_validator(
+            config, self.protocol, self.worker, persist=persist
+        )
         self._cmd_key = (self.protocol.command.frame_id, self.protocol.command.is_extended)
         self.pipeline = Pipeline(config.codec(), config.detector, config.pairing)
         self.n_joints = config.n_joints
@@ -112,6 +102,7 @@ class Daemon:
         self._ratelog = RateLimitedLog(log, sup.log_interval_s)
         self._poll_due = 0.0  # poll() does nothing before this clock time (see _wake)
         self.bus = BusHealth(send, sup, self.counts, self._ratelog, self._wake)
+        self.inputs = InputWatch(self.pipeline, self.counts, self._ratelog, sup.foreign_tx_fault)
         self.stops = StopSender(self.protocol, pc, self.bus, self.counts, self._ratelog, self._wake)
         self.bus.on_works = self.stops.retry_now
         self.heartbeat = Heartbeat(self.protocol, pc, self.bus, self._status_at, self.counters)
@@ -142,7 +133,7 @@ class Daemon:
             on_written=self.journal,
         )
         self._merger = EventMerger(ev.rearm_s)
-        self.mute_budget = MuteBudget(sup.mute_budget_s, sup.mute_window_s)
+        self.mute = Mute(MuteBudget(sup.mute_budget_s, sup.mute_window_s), sup.mute_max_s)
         self.reset_guard = ResetGuard()
 
         self.state = DaemonState.STARTING
@@ -160,17 +151,8 @@ class Daemon:
         """Fed every decision's |R|/S_coll when the metrics endpoint is on (telemetry.py)."""
         self._armed = False
         self._last_sample_at = 0.0
-        self._mute_until: float | None = None
         self._mute_left = sup.mute_budget_s  # as of the last status frame
         self._last_stop_sent = False  # whether the last transition's stop reached the bus
-        self._seen_rejects = 0
-        self._seen_time_anomalies = 0
-        self._seen_conflicts = 0
-        self._seen_late = 0
-        self._conflict_rate = ErrorRate()
-        self._late_conflict_at = -math.inf  # the last frame that contradicted an emitted cycle
-        self._collision_stop_at = -math.inf  # the last collision stop sent
-        self._suspect_counted = True
         self._last_stamp = 0.0  # the frame stamp of the last sample (what events report)
         self._last_placed = 0.0  # its placed time (the detector's)
 
@@ -197,32 +179,6 @@ class Daemon:
         self._apply(Input.READY, now)
         self.heartbeat.start(now)
 
-    def _command_validator(self, config: RobotConfig, persist: bool) -> CommandValidator:
-        """The command rule; with ``protocol.command.auth_key_file``, authenticated, its
-        freshness kept in the state directory (in memory only without ``persist``)."""
-        pc = config.protocol
-        if pc.command_key_file is None:
-            return CommandValidator(
-                self.protocol, max_delta=pc.command_max_delta, n_profiles=pc.n_profiles
-            )
-        key = load_key(pc.command_key_file, key="protocol.command.auth_key_file")
-        fresh = freshness_file(config.state.dir)
-        last = 0
-        if persist:
-            last, self._freshness_error = fresh.load()
-        return CommandValidator(
-            self.protocol,
-            max_delta=pc.command_max_delta,
-            n_profiles=pc.n_profiles,
-            auth=self.protocol.command_auth(key),
-            freshness=last,
-            # in the background (an fsync must not delay a stop); a crash before it lands can
-            # only make that one command valid once more
-            on_freshness=(lambda fv: self.worker.submit(functools.partial(fresh.save, fv)))
-            if persist
-            else None,
-        )
-
     def shutdown(self, now: float) -> None:
         """Final state save and event flush (SIGTERM); synchronous."""
         self.recorder.flush()
@@ -232,6 +188,7 @@ class Daemon:
         log.info("stopped: %s", self.status_line())
 
     # --- frames ----------------------------------------------------------------------------
+
     def handle_message(self, msg: can.Message, now: float) -> None:
         self.bus.received(now)
         if msg.is_error_frame:
@@ -246,97 +203,17 @@ class Daemon:
             self._on_step(step, now)  # the stop path: before any log line
             if self.on_sample is not None:
                 self.on_sample(step)
-            if pipeline.timebase.total != self._seen_time_anomalies:
-                self._log_time_anomaly(now)
-            if pipeline.rejected_total != self._seen_rejects:
-                self._log_reject(now)  # a counter jump dropped by the frame of this sample
-            if pipeline.pairer.conflicts != self._seen_conflicts:
-                self._on_conflict(now)
-            return
-        if pipeline.rejected_total != self._seen_rejects:
-            self._log_reject(now)
-        if pipeline.pairer.conflicts != self._seen_conflicts:
-            self._on_conflict(now)
-        if pipeline.pairer.fault and self._armed and self.state in SUPERVISED:
+        foreign = self.inputs.check(now, sample=step is not None)
+        if foreign is not None and self.state is not DaemonState.STARTING:
+            # Any state, unarmed included: Armed itself may be what is spoofed (a stop sent to
+            # a robot that is really off costs nothing).
+            self.fault(StopReason.FAULT_FOREIGN_TX, now, foreign)
+        if step is None and pipeline.pairer.fault and self._armed and self.state in SUPERVISED:
             self.fault(
                 StopReason.FAULT_INPUT_LOSS,
                 now,
                 f"{pipeline.pairer.consecutive_incomplete} consecutive incomplete cycles",
             )
-
-    def _log_reject(self, now: float) -> None:
-        pipeline = self.pipeline
-        self._seen_rejects = pipeline.rejected_total
-        reject = pipeline.last_reject
-        kind = reject.reason.name if reject is not None else "?"
-        self._ratelog.log(logging.WARNING, f"reject:{kind}", now, "frame rejected: %s", reject)
-
-    def _on_conflict(self, now: float) -> None:
-        """Two different frames for one current-frame ID and cycle: someone else transmits on
-        our IDs (or a node is faulty). Counted, logged; ``foreign_tx_fault`` of them within
-        1 s is FAULT_FOREIGN_TX in any state, unarmed included: Armed itself may be what is
-        spoofed (a stop sent to a robot that is really off costs nothing)."""
-        pairer = self.pipeline.pairer
-        new = pairer.conflicts - self._seen_conflicts
-        self._seen_conflicts = pairer.conflicts
-        self.counts["frame_conflicts"] = pairer.conflicts
-        limit = self.config.supervision.foreign_tx_fault
-        within = 0
-        for _ in range(new):
-            within = self._conflict_rate.add(now)
-        if limit and within >= limit and self.state is not DaemonState.STARTING:
-            self.fault(
-                StopReason.FAULT_FOREIGN_TX,
-                now,
-                f"{within} conflicting current frames within 1 s ({pairer.last_conflict})",
-            )
-        if pairer.late_conflicts != self._seen_late:
-            self._seen_late = pairer.late_conflicts
-            self._late_conflict_at = now
-            self._check_suspect(now)
-        self._ratelog.log(
-            logging.WARNING,
-            "conflict",
-            now,
-            "conflicting current frames (a second transmitter?): %s; %d so far, by ID %s",
-            pairer.last_conflict,
-            pairer.conflicts,
-            {f"0x{k:03X}": n for k, n in sorted(pairer.conflicts_by_id.items())},
-        )
-
-    def _check_suspect(self, now: float) -> None:
-        """A collision stop within SUSPECT_WINDOW_S of a frame that contradicted a sample
-        already used (in either order: the filtered residue peaks a few cycles after a
-        polluted sample) may be a foreign transmitter's doing. The stop stands (it is the safe
-        side); it is counted once as ``suspect_trips`` and logged."""
-        if self._suspect_counted or abs(now - self._late_conflict_at) > SUSPECT_WINDOW_S:
-            return
-        if abs(self._collision_stop_at - self._late_conflict_at) > SUSPECT_WINDOW_S:
-            return
-        self._suspect_counted = True
-        self.counts["suspect_trips"] += 1
-        log.warning(
-            "a collision stop came within %.0f ms of a frame contradicting a sample already "
-            "used: a foreign transmitter on the current-frame IDs?",
-            1000 * SUSPECT_WINDOW_S,
-        )
-
-    def _log_time_anomaly(self, now: float) -> None:
-        timebase = self.pipeline.timebase
-        self._seen_time_anomalies = timebase.total
-        self.counts["time_anomalies"] = timebase.total
-        kind, raw = timebase.last or (None, 0.0)
-        self._ratelog.log(
-            logging.WARNING,
-            "time",
-            now,
-            "frame timestamps overruled (%s, interval %.6f s): the detector keeps the control "
-            "period; %d so far (%s)",
-            kind.value if kind else "?",
-            raw,
-            timebase.total,
-            timebase.summary(),
-        )
 
     def _on_step(self, step: Step, now: float) -> None:
         sample = step.sample
@@ -351,16 +228,8 @@ class Daemon:
         if step.armed is not self._armed:
             self._armed = step.armed
             self._poll_due = now  # the input timeout starts or stops applying
-            if not step.armed and self.pipeline.disarms_moving != self.counts["disarms_moving"]:
-                self.counts["disarms_moving"] = self.pipeline.disarms_moving
-                self._ratelog.log(
-                    logging.WARNING,
-                    "disarm",
-                    now,
-                    "disarmed while the detector last saw a joint move (%d so far): is the "
-                    "Armed signal genuine?",
-                    self.pipeline.disarms_moving,
-                )
+            if not step.armed:
+                self.inputs.disarmed(now)
         retripped: tuple[int, ...] = ()
         if self.reset_guard.active and (d is not None or not step.armed):
             d, retripped = self.reset_guard.check(d)
@@ -415,7 +284,7 @@ class Daemon:
             )
             self._report_soon(now)
             return
-        tr = self._apply(_COMMAND_INPUT[command.code], now, argument=command.argument)
+        tr = self._apply(COMMAND_INPUT[command.code], now, argument=command.argument)
         if Action.REFUSE in tr.actions:
             self.validator.last_result = CommandResult.REFUSED
             self.counts["commands_refused"] += 1
@@ -435,7 +304,7 @@ class Daemon:
         starts = (
             Action.START_MUTE in transition(self.state, Input.MUTE, observe=self.observe).actions
         )
-        return starts and self.mute_budget.left(now) <= 0
+        return starts and not self.mute.allowed(now)
 
     def _on_error_frame(self, msg: can.Message, now: float) -> None:
         detail = self.bus.error_frame(msg, now)
@@ -513,24 +382,15 @@ class Daemon:
             self._stop(0 if decision is None else joint_mask(decision), reason, now)
             if decision is not None and reason is StopReason.COLLISION:
                 self.reset_guard.stopped(decision)
-                self._collision_stop_at = now
-                self._suspect_counted = False
-                self._check_suspect(now)
+                self.inputs.collision_stop(now)
         else:
             self._last_stop_sent = False
         self.state = tr.state
         if Action.END_MUTE in actions:
-            self._mute_until = None
-            self.mute_budget.end(now)
+            self.mute.end(now)
         if Action.START_MUTE in actions:
-            length = self.mute_budget.grant(now, self.config.supervision.mute_max_s)
-            self._mute_until = now + length
+            self.mute.start(now)
             self._wake(now)
-            log.warning(
-                "MUTED for at most %.1f s (%.1f s of the mute budget left after it)",
-                length,
-                self.mute_budget.budget_s - self.mute_budget.used(now) - length,
-            )
         if Action.CLEAR_STOP in actions:
             self.last_stop_reason = None
             self.bus.end_outage()  # a bus still failing after a RESET is a new bus fault
@@ -685,7 +545,7 @@ class Daemon:
                 now,
                 f"no complete sample for {now - self._last_sample_at:.3f} s",
             )
-        if self._mute_until is not None and now >= self._mute_until:
+        if self.mute.expired(now):
             log.warning("mute time limit reached")
             self._apply(Input.MUTE_EXPIRED, now)
         self.heartbeat.poll(now)
@@ -705,8 +565,9 @@ class Daemon:
             self.profiles.deadline(),
             self.stops.deadline(bus_down=self.bus.down),
         )
-        if self._mute_until is not None:
-            deadline = min(deadline, self._mute_until)
+        until = self.mute.until
+        if until is not None:
+            deadline = min(deadline, until)
         if self._armed and self.state in SUPERVISED:
             timeout = self.config.supervision.input_timeout_s
             deadline = min(deadline, self._last_sample_at + timeout + 1e-4)
@@ -733,7 +594,7 @@ class Daemon:
 
     def _status_at(self, now: float) -> Status:
         """The status frame's content at ``now`` (the heartbeat's)."""
-        self._mute_left = self.mute_budget.left(now)
+        self._mute_left = self.mute.budget.left(now)
         return self.status()
 
     def counters(self) -> StatusCounters:
@@ -752,7 +613,7 @@ class Daemon:
         det = self.detector
         pipeline = self.pipeline
         stats = pipeline.pairer.stats()
-        mute = " (muted)" if self._mute_until is not None else ""
+        mute = " (muted)" if self.mute.until is not None else ""
         pending = self.stops.pending
         counts = self.counts
         return (

@@ -12,7 +12,10 @@ Pure: the times are the daemon's (monotonic) clock, passed in.
 
 from __future__ import annotations
 
+import logging
 from collections import deque
+
+log = logging.getLogger("vcs_edge.daemon")
 
 
 class MuteBudget:
@@ -47,3 +50,33 @@ class MuteBudget:
         if self._open is not None:
             self._spans.append((self._open, now))
             self._open = None
+
+
+class Mute:
+    """The running mute (at most ``supervision.mute_max_s``) and its budget."""
+
+    def __init__(self, budget: MuteBudget, max_s: float) -> None:
+        self.budget = budget
+        self._max_s = max_s
+        self.until: float | None = None  # the running mute's time limit
+
+    def allowed(self, now: float) -> bool:
+        """Whether a MUTE now would get any time: what is left of the budget."""
+        return self.budget.left(now) > 0
+
+    def start(self, now: float) -> None:
+        length = self.budget.grant(now, self._max_s)
+        self.until = now + length
+        log.warning(
+            "MUTED for at most %.1f s (%.1f s of the mute budget left after it)",
+            length,
+            self.budget.budget_s - self.budget.used(now) - length,
+        )
+
+    def end(self, now: float) -> None:
+        self.until = None
+        self.budget.end(now)
+
+    def expired(self, now: float) -> bool:
+        until = self.until
+        return until is not None and now >= until

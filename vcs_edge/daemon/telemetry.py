@@ -164,7 +164,7 @@ class Telemetry:
         ]
         one(mc.ARMED, status.armed)
         one(mc.MUTED, self._muted_s)
-        one(mc.MUTE_LEFT, d.mute_budget.left(now))
+        one(mc.MUTE_LEFT, d.mute.budget.left(now))
         pipeline = d.pipeline
         one(mc.FRAMES, pipeline.frames)
         rejected = dict(pipeline.rejected)
