@@ -22,10 +22,16 @@ from pathlib import Path
 from types import ModuleType
 
 COMPILED = (
+    "vcs_edge.daemon.bus_health",
     "vcs_edge.daemon.core",
     "vcs_edge.daemon.events",
+    "vcs_edge.daemon.heartbeat",
+    "vcs_edge.daemon.input_watch",
     "vcs_edge.daemon.loop",
+    "vcs_edge.daemon.mute",
+    "vcs_edge.daemon.profiles",
     "vcs_edge.daemon.reset_guard",
+    "vcs_edge.daemon.stop_sender",
     "vcs_edge.detector.channel",
     "vcs_edge.detector.detector",
     "vcs_edge.detector.filters",
@@ -43,14 +49,16 @@ COMPILED = (
 )
 """The modules compiled with mypyc: the per-sample kernel and the blocks it calls, the
 per-frame path (decode with its E2E check, pairing, time base, pipeline), the daemon's receive
-loop with its dispatcher, reset guard and event ring (a saturated bus costs a quarter less CPU),
+loop with its dispatcher and the parts it calls per frame or per timer (bus health, input
+watch, stop sender, heartbeat, profiles, mute, reset guard, event ring: a saturated bus costs a
+quarter less CPU),
 and the candump line parser and feeder of CAN-log replay. The test
 tests/unit/detector/test_compiled_build.py compares both builds decision by decision, the
 per-frame path included; the HIL suite runs the compiled build on SocketCAN.
 
 mypyc checks an attribute against the type mypy narrowed it to, also after a call that changed
 it (``self.x = None; self.f(); if self.x is not None: ...`` raises TypeError when ``f`` set
-``x``): in these modules, read such an attribute into a local once (``Daemon._poll``). And a
+``x``): in these modules, read such an attribute into a local once (``BusHealth.take_fault``). And a
 compiled class's methods cannot be patched: tests observe through hooks
 (``Daemon.on_sample``), not by replacing methods."""
 
