@@ -12,7 +12,8 @@ import can
 import pytest
 
 from vcs_edge.config import RobotConfig, load_config
-from vcs_edge.daemon import Daemon, IoWorker, receive_filters
+from vcs_edge.daemon import Daemon
+from vcs_edge.daemon.lockstep import LockStep
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 _channels = itertools.count()
@@ -60,43 +61,34 @@ def write_config(
 
 
 class Rig:
+    """The lock-step rig with a scripted controller: ``cycle`` sends one control cycle's
+    frames at rig time ``now`` and pumps the daemon."""
+
     def __init__(self, config: RobotConfig) -> None:
         self.config = config
-        ch = config.bus.channel
-        self.dbus = can.Bus(
-            interface="virtual",
-            channel=ch,
-            ignore_config=True,
-            can_filters=receive_filters(config),
-        )
-        self.plc = can.Bus(
-            interface="virtual", channel=ch, ignore_config=True, preserve_timestamps=True
-        )
+        self.lockstep = LockStep(config)
+        self.plc = self.lockstep.controller
         self.codec = config.codec()
-        self.protocol = config.protocol_frames()
-        self.daemon = Daemon(config, self.dbus.send, worker=IoWorker(threaded=False))
+        self.protocol = self.lockstep.protocol
         self.now = 0.0
         # The controller PC's stamp of a frame sent at rig time ``now`` (a clock fault: change
         # it; the daemon's own clock stays ``now``).
         self.stamp: Any = lambda now: now
         self.k = 0
         self.cmd_counter = 0
-        self.daemon.start(self.now)
+        self.lockstep.start(self.now)
+
+    @property
+    def daemon(self) -> Daemon:
+        return self.lockstep.daemon
 
     def restart_daemon(self, between: Callable[[], object] | None = None) -> Daemon:
         """Shut the daemon down and start a new one on the same state dir; ``between`` runs
         in the pause (a test tampers with the files there)."""
-        self.daemon.shutdown(self.now)
-        if between is not None:
-            between()
-        self.daemon = Daemon(self.config, self.dbus.send, worker=IoWorker(threaded=False))
-        self.daemon.start(self.now)
-        return self.daemon
+        return self.lockstep.restart_daemon(self.now, between)
 
     def pump(self) -> None:
-        while (msg := self.dbus.recv(0)) is not None:
-            self.daemon.handle_message(msg, self.now)
-        self.daemon.poll(self.now)
+        self.lockstep.pump(self.now)
 
     def cycle(
         self,
@@ -165,8 +157,7 @@ class Rig:
 
     def close(self) -> None:
         self.daemon.worker.close()
-        self.dbus.shutdown()
-        self.plc.shutdown()
+        self.lockstep.close()
 
 
 @pytest.fixture

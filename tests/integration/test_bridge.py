@@ -22,7 +22,7 @@ pytest.importorskip("mujoco")
 
 from vcs_edge.cli import main
 from vcs_edge.config import RobotConfig, load_config
-from vcs_edge.daemon import Daemon, IoWorker, receive_filters
+from vcs_edge.daemon.lockstep import LockStep
 from vcs_edge.frames import Command, CommandCode, DaemonState, StopFrame, StopReason
 from vcs_edge.sim import MotionState, Simulation
 from vcs_edge.sim.bridge import SimBridge
@@ -60,51 +60,36 @@ def test_crc_by_hand_matches_the_check_value() -> None:
     assert _crc8_sae_j1850(b"123456789") == 0x4B
 
 
-class LockStep:
-    """Simulator + bridge + daemon on one virtual channel, stepped together."""
+class SimCell:
+    """The simulator's bridge on the lock-step rig's controller node, stepped with the daemon."""
 
     def __init__(self, config: RobotConfig, sim: Simulation) -> None:
-        ch = config.bus.channel
-        self.config = config
-        self.dbus = can.Bus(
-            interface="virtual",
-            channel=ch,
-            ignore_config=True,
-            can_filters=receive_filters(config),
-        )
-        self.cbus = can.Bus(
-            interface="virtual", channel=ch, ignore_config=True, preserve_timestamps=True
-        )
-        self.protocol = config.protocol_frames()
-        self.daemon = Daemon(config, self.dbus.send, worker=IoWorker(threaded=False))
+        self.lockstep = LockStep(config)
+        self.daemon = self.lockstep.start(0.0)
         self.sim = sim
-        self.bridge = SimBridge(sim, config.codec(), self.protocol, self.cbus)
-        self.daemon.start(0.0)
-
-    def pump(self, now: float) -> None:
-        while (msg := self.dbus.recv(0)) is not None:
-            self.daemon.handle_message(msg, now)
-        self.daemon.poll(now)
+        self.bridge = SimBridge(
+            sim, config.codec(), self.lockstep.protocol, self.lockstep.controller
+        )
 
     def adapt(self) -> None:
-        self.cbus.send(self.protocol.encode_command(Command(CommandCode.ADAPT_REQ, 0, 1)))
-        self.pump(0.0)
+        command = Command(CommandCode.ADAPT_REQ, 0, 1)
+        self.lockstep.controller.send(self.lockstep.protocol.encode_command(command))
+        self.lockstep.pump(0.0)
 
     def cycle(self) -> StopFrame | None:
         self.bridge.step()
-        self.pump(self.sim.t)
+        self.lockstep.pump(self.sim.t)
         return self.bridge.receive(0.0)
 
     def close(self) -> None:
         self.daemon.shutdown(self.sim.t)
-        self.dbus.shutdown()
-        self.cbus.shutdown()
+        self.lockstep.close()
 
 
 def test_bridge_against_the_daemon_stops_the_arm_after_contact(tmp_path: Path) -> None:
     config = _config(tmp_path)
     sim = Simulation.from_scenario(SCENARIO, seed=0, rate_hz=250)
-    rig = LockStep(config, sim)
+    rig = SimCell(config, sim)
     try:
         rig.adapt()
         stop = None

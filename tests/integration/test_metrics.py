@@ -50,14 +50,7 @@ class MetricsRig(Rig):
         super().__init__(config)
         self.telemetry = Telemetry(self.daemon, Exporter("rig", ("127.0.0.1", 0)), 0.01)
         self.telemetry.start(time.monotonic())
-
-    def pump(self) -> None:
-        while (msg := self.dbus.recv(0)) is not None:
-            received = time.perf_counter()
-            self.daemon.handle_message(msg, self.now)
-            if hasattr(self, "telemetry"):
-                self.telemetry.iteration(received, time.perf_counter(), -1.0)
-        self.daemon.poll(self.now)
+        self.lockstep.telemetry = self.telemetry
 
     def publish(self) -> None:
         self.telemetry.publish(time.monotonic())

@@ -16,11 +16,8 @@ collision-free work cycles, applies it (the set service), and in the fourth cycl
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import logging
-import math
-import os
 import sys
 import tempfile
 import time
@@ -42,7 +39,6 @@ DEFAULT_OUT_DIR = "vcs-edge-demo"
 PLOT_NAME = "demo-event.png"
 MAX_EVENT_WINDOW_S = 60.0  # the config's limit for events.pre_s
 
-_channels = itertools.count()
 
 Emit = Callable[[dict[str, Any]], None]
 
@@ -161,10 +157,9 @@ def run_demo(
     the daemon's endpoint there (an ``endpoint`` event gives its URL), for ``hold_s`` more after
     the run; ``pace``: X times real time; ``on_sample``: the daemon's
     :attr:`~vcs_edge.daemon.Daemon.on_sample`."""
-    import can
-
     from vcs_edge.config import load_config
-    from vcs_edge.daemon import Daemon, IoWorker, iter_events, receive_filters
+    from vcs_edge.daemon import iter_events
+    from vcs_edge.daemon.lockstep import LockStep, private_channel
     from vcs_edge.frames import (
         Command,
         CommandCode,
@@ -182,7 +177,7 @@ def run_demo(
     events_dir = out_dir / "events"
     events_dir.mkdir(parents=True, exist_ok=True)
     before = {p for p, _ in iter_events(events_dir)}
-    channel = f"vcs-edge-demo-{os.getpid()}-{next(_channels)}"
+    channel = private_channel("vcs-edge-demo")
     outcome = DemoOutcome()
 
     with ExitStack() as stack:
@@ -196,32 +191,12 @@ def run_demo(
         )
         protocol = config.protocol_frames()
 
-        def bus(**kw: Any) -> can.BusABC:
-            b = can.Bus(interface="virtual", channel=channel, ignore_config=True, **kw)
-            stack.callback(b.shutdown)
-            return b
-
-        # No receive filters on the controller's and the PLC's buses: python-can filters a
-        # virtual bus in software, and recv(0) then returns None at the first frame filtered
-        # out even with more frames queued, which would delay a stop frame by a cycle. They
-        # check the frame IDs themselves. (The daemon's filters pass all it is sent here.)
-        daemon_bus = bus(can_filters=receive_filters(config))
-        controller_bus = bus(preserve_timestamps=True)
+        rig = stack.enter_context(LockStep(config))
+        plc_bus = rig.node(preserve_timestamps=True)
         status_key = (protocol.status.frame_id, protocol.status.is_extended)
-        plc_bus = bus(preserve_timestamps=True)
-
-        stop_id = protocol.stop.frame_id
-        stop_sent_at = -math.inf  # wall time (perf_counter) the last stop frame was sent
-
-        def send(msg: can.Message) -> None:
-            nonlocal stop_sent_at
-            daemon_bus.send(msg)
-            if msg.arbitration_id == stop_id:
-                stop_sent_at = time.perf_counter()
-
-        daemon = Daemon(config, send, worker=IoWorker(threaded=False))
+        daemon = rig.daemon
         daemon.on_sample = on_sample
-        bridge = SimBridge(sim, config.codec(), protocol, controller_bus)
+        bridge = SimBridge(sim, config.codec(), protocol, rig.controller)
         telemetry = None
         if metrics is not None:
             from vcs_edge.daemon.telemetry import Telemetry
@@ -229,17 +204,8 @@ def run_demo(
 
             telemetry = Telemetry(daemon, Exporter(config.robot.name, metrics), 0.1)
             stack.callback(telemetry.close)
-
-        def pump(now: float) -> None:
-            # The daemon's time is simulated; the latencies are wall time around its calls.
-            while (msg := daemon_bus.recv(0)) is not None:
-                received = time.perf_counter()
-                daemon.handle_message(msg, now)
-                if telemetry is not None:
-                    telemetry.iteration(received, time.perf_counter(), stop_sent_at)
-            daemon.poll(now)
-            if telemetry is not None:
-                telemetry.iteration(None, time.perf_counter(), stop_sent_at)
+            rig.telemetry = telemetry
+        pump = rig.pump  # the daemon's time is simulated; telemetry times its calls
 
         learning = set_done = False
         bias_generation: int | None = None
@@ -278,7 +244,7 @@ def run_demo(
                         }
                     )
 
-        daemon.start(0.0)
+        rig.start(0.0)
         if telemetry is not None:
             telemetry.start(time.perf_counter())
             host, _ = telemetry.exporter.listen
@@ -306,7 +272,7 @@ def run_demo(
             end = time.perf_counter() + hold_s
             try:
                 while (wall := time.perf_counter()) < end:
-                    telemetry.iteration(None, wall, stop_sent_at)
+                    telemetry.iteration(None, wall, rig.stop_sent_at)
                     time.sleep(min(0.1, max(0.0, end - wall)))
             except KeyboardInterrupt:
                 pass  # the run is complete: Ctrl-C only ends the hold
