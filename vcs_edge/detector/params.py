@@ -14,8 +14,15 @@ from enum import Enum
 from typing import Any
 
 from vcs_edge.errors import ConfigError
+from vcs_edge.values import Spec, check, checked_field, convert, specs
 
 PerJoint = float | tuple[float, ...]
+
+
+def _param(default: Any, **rule: Any) -> Any:
+    """A parameter's field: its default and range (inf allowed unless ``finite=True``)."""
+    rule.setdefault("finite", False)
+    return checked_field(default, **rule)
 
 
 class LevelTest(Enum):
@@ -40,92 +47,92 @@ class BiasGuard(Enum):
 @dataclass(frozen=True, slots=True)
 class DetectorParams:
     # --- pre-processing (§3.2) -------------------------------------------------------------
-    filter_cutoff_hz: float = 15.0
+    filter_cutoff_hz: float = _param(15.0, gt=0, unit="Hz")
     """-3 dB bandwidth of the identical low-pass on I and I_DM (paper: 10–20 Hz)."""
-    filter_order: int = 2
+    filter_order: int = _param(2, ge=1, le=4)
     """Number of first-order sections. ≥ 2 keeps derivative noise independent of the rate."""
-    residue_filtered: bool = True
+    residue_filtered: bool = _param(True)
     """R = LPF(I) − LPF(I_DM) (True) or the raw I − I_DM (False). Eq. 1."""
-    change_cutoff_hz: float | None = 8.0
+    change_cutoff_hz: float | None = _param(8.0, gt=0, unit="Hz")
     """The change test's own low-pass on I − I_DM, below the arm's vibration modes (D16); None:
     the change of R from the filter above."""
-    residue_change_s: float = 0.075
+    residue_change_s: float = _param(0.075, ge=0, unit="s")
     """The change test compares the change of R over this long with its threshold (D16; 0: no
     change test, the paper)."""
-    change_model_k: float = 0.15
+    change_model_k: float = _param(0.15, ge=0)
     """The change test's model error adds this share of I_DM's own change over the window (D16):
     a model off by that much in inertia or payload changes R by that share of I_DM's change."""
-    level_test: LevelTest = LevelTest.ALWAYS
+    level_test: LevelTest = _param(LevelTest.ALWAYS)
     """When the test on R itself runs: always (the paper) or once a learned bias is set (D16)."""
 
     # --- noise bounds on dp_I − dp_IDM (§3.2.1, Fig. 8) ------------------------------------
-    noise_tau_s: float = 2.0
+    noise_tau_s: float = _param(2.0, gt=0, unit="s")
     """Time constant of the online estimate of the derivative-error statistics."""
-    noise_k: float = 4.0
+    noise_k: float = _param(4.0, gt=0)
     """Th_max/Th_min = mean ± noise_k·σ."""
-    impulse_k: float = 12.0
+    impulse_k: float = _param(12.0, gt=0)
     """The much higher impulse bound = mean ± impulse_k·σ."""
-    noise_clip_k: float = 3.0
+    noise_clip_k: float = _param(3.0, gt=0)
     """Each update of σ sees at most noise_clip_k·σ, so a collision cannot inflate the band."""
-    noise_floor_aps: float = 0.5
+    noise_floor_aps: float = _param(0.5, gt=0, unit="A/s")
     """Lower limit of σ (A/s): quantised or noise-free inputs must not collapse the band."""
-    noise_steady_only: bool = False
+    noise_steady_only: bool = _param(False)
     """Learn the noise statistic in STEADY only, where e is sensor noise and not model error."""
 
     # --- motion FSM (§3.2) -----------------------------------------------------------------
-    steady_didm_aps: float = 4.0
+    steady_didm_aps: float = _param(4.0, ge=0, unit="A/s")
     """STEADY needs |d I_DM/dt| ≤ this (A/s). The paper gives no value."""
-    steady_ddidm_aps2: float = 40.0
+    steady_ddidm_aps2: float = _param(40.0, ge=0, unit="A/s²")
     """... and |d² I_DM/dt²| ≤ this (A/s²)."""
-    moving_sync_ratio: float = 0.5
+    moving_sync_ratio: float = _param(0.5, ge=0)
     """Fig. 8b: same-sign derivatives count as MOVING only if |e| ≤ ratio·|dp_IDM|; inf = paper."""
 
     # --- model error (§3.1) ----------------------------------------------------------------
-    ts_s: float = 0.2
+    ts_s: float = _param(0.2, gt=0, unit="s")
     """Eq. 8: sampling time of the steady-state estimate (paper: 0.2 s)."""
-    delta: float = 0.5
+    delta: float = _param(0.5, ge=0, le=1)
     """Eq. 9: weight of est_err against err_us (paper: 0.5)."""
-    unsteady_buffer_s: float = 1.0
+    unsteady_buffer_s: float = _param(1.0, gt=0, unit="s")
     """Eqs. 10–11 run on the residue samples of the last this-many seconds of the unsteady state."""
-    estimator_delay_s: float = 0.06
+    estimator_delay_s: float = _param(0.06, ge=0, unit="s")
     """The m̂err block sees R delayed by this, so a collision's fast rise stands out. 0 = paper."""
-    steady_window_s: float = 4.0
+    steady_window_s: float = _param(4.0, gt=0, unit="s")
     """Eq. 7 restarts after this long in one steady interval (seeded with its own value)."""
 
     # --- thresholds (eqs. 3, 4, 17) ---------------------------------------------------------
-    coll_bias0_a: PerJoint = 1.0
+    coll_bias0_a: PerJoint = _param(1.0, ge=0, unit="A", finite=True)
     """Coll_bias0 per joint (A): the sensitivity used until an adaptation is requested."""
-    coll_bias_floor_a: PerJoint = 0.15
+    coll_bias_floor_a: PerJoint = _param(0.15, ge=0, unit="A", finite=True)
     """Floor of the applied Coll_bias (A): the smallest collision current meant to be detected."""
-    alpha: float = 1.05
+    alpha: float = _param(1.05, ge=1)
     """Eq. 17: S_coll = α·S (paper: slightly greater than one)."""
 
 
     # --- learning and adaptation (§4, eqs. 12–16) ------------------------------------------
-    tau_a_s: float = 600.0
+    tau_a_s: float = _param(600.0, gt=0, unit="s")
     """Eq. 14: time constant of the slow adaptation (paper: a rise time of minutes)."""
-    learning_cycles: int = 3
+    learning_cycles: int = _param(3, ge=1)
     """Learning lasts this many complete work cycles (paper: 3)."""
-    learning_time_s: float | None = None
+    learning_time_s: float | None = _param(None, gt=0, unit="s")
     """If set, learning lasts this long instead of a number of cycles."""
-    cycle_length_s: float | None = None
+    cycle_length_s: float | None = _param(None, gt=0, unit="s")
     """If set, a cycle is this long; otherwise cycles are counted on the cycle-start marker."""
-    ident_margin: float = 1.25
+    ident_margin: float = _param(1.25, ge=1)
     """The learned Coll_bias tends to this factor times Coll_ident (eqs. 14–15, D17; 1: the
     paper): what one learning run saw, another program exceeds."""
-    confirm_s: float = 0.5
+    confirm_s: float = _param(0.5, ge=0, unit="s")
     """A new Coll_ident becomes final after this long without a trip; a trip rolls it back."""
-    bias_guard: BiasGuard = BiasGuard.COMMITTED_IDENT
+    bias_guard: BiasGuard = _param(BiasGuard.COMMITTED_IDENT)
 
     # --- trips, warm-up, gaps --------------------------------------------------------------
-    freeze_hold_s: float = 0.3
+    freeze_hold_s: float = _param(0.3, ge=0, unit="s")
     """After a trip, the estimators of that joint stop learning until this long after its last
     trip..."""
-    freeze_max_s: float = 1.0
+    freeze_max_s: float = _param(1.0, ge=0, unit="s")
     """... but never longer than this after the episode's first trip (no joint locks up)."""
-    warmup_s: float = 0.5
+    warmup_s: float = _param(0.5, ge=0, unit="s")
     """No collision test this long after start, a gap or a reset (Remark 2)."""
-    max_gap_s: float = 0.1
+    max_gap_s: float = _param(0.1, gt=0, unit="s")
     """A sample interval longer than this resets the signal chain and starts a new warm-up."""
 
     # Free text for reports; not used by the algorithm.
@@ -155,13 +162,14 @@ class DetectorParams:
         so that callers can add the file and line.
         """
         known = {f.name: f for f in fields(self)}
+        known_specs = _specs()
         changes: dict[str, Any] = {}
         for key, value in mapping.items():
             if key not in known or key == "preset":
                 close = [k for k in known if k != "preset" and (key in k or k in key)]
                 hint = f"; did you mean {close[0]!r}?" if close else ""
                 raise ConfigError(f"unknown detector parameter{hint}", key=key)
-            changes[key] = _coerce(key, getattr(self, key), value)
+            changes[key] = convert(known_specs[key], value)
         return replace(self, **changes)
 
     def as_dict(self) -> dict[str, Any]:
@@ -177,41 +185,6 @@ class DetectorParams:
         return out
 
 
-def _coerce(key: str, current: Any, value: Any) -> Any:
-    """Turn a YAML/JSON value into the type of the parameter it sets."""
-    if isinstance(current, (BiasGuard, LevelTest)):
-        kind = type(current)
-        try:
-            return kind(value)
-        except ValueError:
-            raise ConfigError(
-                f"expected one of {[g.value for g in kind]}, got {value!r}", key=key
-            ) from None
-    if isinstance(current, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"expected true or false, got {value!r}", key=key)
-        return value
-    if key in ("coll_bias0_a", "coll_bias_floor_a") and isinstance(value, (list, tuple)):
-        if not all(_is_number(v) for v in value):
-            raise ConfigError(f"expected a list of amperes, got {value!r}", key=key)
-        return tuple(float(v) for v in value)
-    if key in ("learning_time_s", "cycle_length_s", "change_cutoff_hz") and value is None:
-        return None
-    if key in ("filter_order", "learning_cycles"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"expected an integer, got {value!r}", key=key)
-        return value
-    if isinstance(value, str) and value.strip().lower() in ("inf", ".inf", "infinity"):
-        return math.inf
-    if not _is_number(value):
-        raise ConfigError(f"expected a number, got {value!r}", key=key)
-    return float(value)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 def _expand(name: str, value: PerJoint, n_joints: int) -> tuple[float, ...]:
     if isinstance(value, tuple):
         if len(value) != n_joints:
@@ -222,57 +195,17 @@ def _expand(name: str, value: PerJoint, n_joints: int) -> tuple[float, ...]:
     return (float(value),) * n_joints
 
 
-def _positive(params: DetectorParams, *names: str, allow_zero: bool = False) -> None:
-    for name in names:
-        value = getattr(params, name)
-        ok = value >= 0 if allow_zero else value > 0
-        if not (isinstance(value, (int, float)) and ok and not math.isnan(value)):
-            expected = "a number ≥ 0" if allow_zero else "a number > 0"
-            raise ConfigError(f"expected {expected}, got {value!r}", key=name)
+def _specs() -> dict[str, Spec]:
+    return {s.name: s for s in specs(DetectorParams) if s.name != "preset"}
 
 
 def _validate(p: DetectorParams) -> None:
-    _positive(p, "filter_cutoff_hz", "noise_tau_s", "noise_k", "impulse_k", "noise_clip_k")
-    _positive(p, "noise_floor_aps", "ts_s", "tau_a_s", "max_gap_s")
-    _positive(
-        p,
-        "steady_didm_aps",
-        "steady_ddidm_aps2",
-        "moving_sync_ratio",
-        "estimator_delay_s",
-        "residue_change_s",
-        "change_model_k",
-        "confirm_s",
-        "freeze_hold_s",
-        "freeze_max_s",
-        "warmup_s",
-        allow_zero=True,
-    )
-    _positive(p, "steady_window_s", "unsteady_buffer_s")
-    if not isinstance(p.filter_order, int) or not 1 <= p.filter_order <= 4:
-        raise ConfigError(f"expected an integer 1..4, got {p.filter_order!r}", key="filter_order")
-    if not 0.0 <= p.delta <= 1.0:
-        raise ConfigError(f"expected a number in [0, 1], got {p.delta!r}", key="delta")
-    if not p.ident_margin >= 1.0:
-        raise ConfigError(f"expected a number ≥ 1, got {p.ident_margin!r}", key="ident_margin")
-    if not p.alpha >= 1.0:
-        raise ConfigError(f"expected a number ≥ 1, got {p.alpha!r}", key="alpha")
+    for spec in _specs().values():  # each field's type and range, declared with the field
+        check(spec, getattr(p, spec.name))
+    # the rules that involve more than one field, or say more than a range
     if p.impulse_k <= p.noise_k:
         raise ConfigError(
             f"expected impulse_k > noise_k ({p.noise_k}), got {p.impulse_k!r}", key="impulse_k"
-        )
-    if not isinstance(p.learning_cycles, int) or p.learning_cycles < 1:
-        raise ConfigError(
-            f"expected an integer ≥ 1, got {p.learning_cycles!r}", key="learning_cycles"
-        )
-    for name in ("learning_time_s", "cycle_length_s", "change_cutoff_hz"):
-        value = getattr(p, name)
-        if value is not None and not (isinstance(value, (int, float)) and value > 0):
-            raise ConfigError(f"expected a number > 0 or null, got {value!r}", key=name)
-    if not isinstance(p.level_test, LevelTest):
-        raise ConfigError(
-            f"expected one of {[g.value for g in LevelTest]}, got {p.level_test!r}",
-            key="level_test",
         )
     if p.residue_change_s == 0.0 and p.level_test is not LevelTest.ALWAYS:
         raise ConfigError(
@@ -280,17 +213,6 @@ def _validate(p: DetectorParams) -> None:
             "nothing would be tested before a learning",
             key="level_test",
         )
-    if not isinstance(p.bias_guard, BiasGuard):
-        raise ConfigError(
-            f"expected one of {[g.value for g in BiasGuard]}, got {p.bias_guard!r}",
-            key="bias_guard",
-        )
-    for name in ("coll_bias0_a", "coll_bias_floor_a"):
-        value = getattr(p, name)
-        values = value if isinstance(value, tuple) else (value,)
-        for v in values:
-            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
-                raise ConfigError(f"expected amperes ≥ 0, got {v!r}", key=name)
     if p.filter_cutoff_hz > 200.0:
         raise ConfigError(
             f"expected a bandwidth ≤ 200 Hz (paper: 10–20 Hz), got {p.filter_cutoff_hz!r}",
