@@ -113,11 +113,11 @@ class Spec:
 def _int_range(r: Rule) -> str:
     lo = r.ge if r.ge is not None else (r.gt + 1 if r.gt is not None else None)
     if lo is not None and r.le is not None:
-        return f" in {lo:g}..{r.le:g}"
+        return f" in {int(lo)}..{int(r.le)}"
     if lo is not None:
-        return f" ≥ {lo:g}"
+        return f" ≥ {int(lo)}"
     if r.le is not None:
-        return f" ≤ {r.le:g}"
+        return f" ≤ {int(r.le)}"
     return ""
 
 

@@ -137,7 +137,7 @@ def parsed_dbc() -> Any:
 def test_check_config_rejects_what_run_rejects(
     name, path, bad, tmp_path, monkeypatch, capsys, parsed_dbc, parser
 ):
-    monkeypatch.setattr("vcs_edge.config.load_database", parsed_dbc)
+    monkeypatch.setattr("vcs_edge.config.loader.load_database", parsed_dbc)
     monkeypatch.setattr("vcs_edge.cli._build_parser", parser)
     config = _mutate(name, path, bad, tmp_path)
     monkeypatch.setenv("STATE_DIRECTORY", str(tmp_path / "state"))

@@ -40,7 +40,6 @@ if TYPE_CHECKING:
 DEFAULT_SCENARIO = "paper-left-right-eos"
 DEFAULT_OUT_DIR = "vcs-edge-demo"
 PLOT_NAME = "demo-event.png"
-MAX_EVENT_WINDOW_S = 60.0  # the config's limit for events.pre_s
 
 _channels = itertools.count()
 
@@ -163,7 +162,7 @@ def run_demo(
     :attr:`~vcs_edge.daemon.Daemon.on_sample`."""
     import can
 
-    from vcs_edge.config import load_config
+    from vcs_edge.config import EVENT_WINDOW_MAX_S, load_config
     from vcs_edge.daemon import Daemon, IoWorker, iter_events, receive_filters
     from vcs_edge.frames import (
         Command,
@@ -192,7 +191,7 @@ def run_demo(
             bus=replace(base.bus, interface="virtual", channel=channel, bitrate=None),
             state=replace(base.state, dir=state_dir),
             # The event window covers the whole run: learning, set and the collision in one plot.
-            events=replace(base.events, dir=events_dir, pre_s=min(duration, MAX_EVENT_WINDOW_S)),
+            events=replace(base.events, dir=events_dir, pre_s=min(duration, EVENT_WINDOW_MAX_S)),
         )
         protocol = config.protocol_frames()
 
