@@ -207,8 +207,9 @@ def _scalar(spec: Spec, value: Any, *, text: bool, exact: bool) -> Any:
                     return member
         raise _error(spec, repr(value))
     if kind is bool:
-        if text and isinstance(value, str) and value.lower() in _TRUE | _FALSE:
-            return value.lower() in _TRUE
+        word = str(value).lower()
+        if text and not isinstance(value, bool) and word in _TRUE | _FALSE:
+            return word in _TRUE
         if not isinstance(value, bool):
             raise _error(spec, repr(value))
         return value
@@ -244,8 +245,10 @@ def _number(spec: Spec, value: Any, *, text: bool, exact: bool) -> Any:
         if not integral:
             raise _error(spec, repr(value))
         number = int(number)
-    if math.isnan(number) or (r.finite and math.isinf(number)):
-        raise _error(spec, f"{number}" if spec.kind is float else repr(value))
+    if r.finite and math.isinf(number):
+        raise ConfigError(f"expected a finite number, got {number}", key=spec.name)
+    if math.isnan(number):
+        raise _error(spec, f"{number}")
     low = (r.gt is not None and number <= r.gt) or (r.ge is not None and number < r.ge)
     if low or (r.le is not None and number > r.le) or (r.nonzero and number == 0):
         raise _error(spec, f"{number:g}")

@@ -35,6 +35,7 @@ from vcs_edge.sim.params import (
 )
 from vcs_edge.sim.simulation import SimConfig
 from vcs_edge.sim.trajectory import Dwell, JointMove, LinearMove, Program
+from vcs_edge.values import REQUIRED, Rule, Spec, convert
 
 DWELL = 0.3  # s, at each end of a stroke
 STROKE = 1.2  # s, one linear stroke
@@ -315,53 +316,15 @@ def obstacle_for(
 
 # -- overrides ------------------------------------------------------------------------------
 
-_BOOL_TRUE = {"1", "true", "yes", "on"}
-_BOOL_FALSE = {"0", "false", "no", "off"}
+Parser = Callable[[str, Any], Any]
 
+def _checked(kind: Any, **rule: Any) -> Parser:
+    """An override's parser: the shared value check, also taking command-line words."""
 
-def _as_bool(key: str, value: Any) -> bool:
-    if isinstance(value, bool):
-        return value
-    text = str(value).lower()
-    if text in _BOOL_TRUE:
-        return True
-    if text in _BOOL_FALSE:
-        return False
-    raise ConfigError(f"expected true/false, got {value!r}", key=key)
+    def parse(key: str, value: Any) -> Any:
+        return convert(Spec(key, kind, False, False, REQUIRED, Rule(**rule)), value, text=True)
 
-
-def _as_float(key: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"expected a number, got {value!r}", key=key) from None
-    if number != number or number in (float("inf"), float("-inf")):
-        raise ConfigError(f"expected a finite number, got {value!r}", key=key)
-    return number
-
-
-def _as_int(key: str, value: Any) -> int:
-    number = _as_float(key, value)
-    if number != int(number):
-        raise ConfigError(f"expected an integer, got {value!r}", key=key)
-    return int(number)
-
-
-def _as_enum(key: str, value: Any, enum: type[Enum]) -> Any:
-    if isinstance(value, enum):
-        return value
-    for member in enum:
-        if (
-            str(member.value).lower() == str(value).lower()
-            or member.name.lower() == str(value).lower()
-        ):
-            return member
-    known = ", ".join(str(m.value) for m in enum)
-    raise ConfigError(f"expected one of {known}, got {value!r}", key=key)
-
-
-def _as_str(key: str, value: Any) -> str:
-    return str(value)
+    return parse
 
 
 def _as_material(key: str, value: Any) -> Material:
@@ -372,17 +335,11 @@ def _as_position(key: str, value: Any) -> Position:
     return value if isinstance(value, Position) else parse_position(str(value))
 
 
-def _as_friction_model(key: str, value: Any) -> FrictionModel:
-    result: FrictionModel = _as_enum(key, value, FrictionModel)
-    return result
+_as_str = _checked(str)
+_as_bool = _checked(bool)
+_as_float = _checked(float)
+_as_int = _checked(int)
 
-
-def _as_profile(key: str, value: Any) -> Profile:
-    result: Profile = _as_enum(key, value, Profile)
-    return result
-
-
-Parser = Callable[[str, Any], Any]
 
 # key -> (help text, parser). The CLI takes each as --set KEY=VALUE; the common ones also have
 # their own flags.
@@ -392,35 +349,38 @@ OVERRIDES: dict[str, tuple[str, Parser]] = {
     "material": ("obstacle material: rigid, cardboard, polystyrene, foam", _as_material),
     "position": ("obstacle and line position: NR or EOS", _as_position),
     "collision": ("false: no obstacle nor force ramp (collision-free run)", _as_bool),
-    "collision_cycle": ("0-based cycle in which the obstacle appears (default 3)", _as_int),
+    "collision_cycle": (
+        "0-based cycle in which the obstacle appears (default 3)",
+        _checked(int, ge=0),
+    ),
     "box_mass": ("obstacle mass in kg (default per material)", _as_float),
     "force_ramp": ("true: a force ramp on the TCP instead of a box", _as_bool),
-    "force_ramp_rate": ("force ramp slope, N/s (default 200)", _as_float),
-    "force_ramp_max": ("force ramp plateau, N (default 500)", _as_float),
+    "force_ramp_rate": ("force ramp slope, N/s (default 200)", _checked(float, gt=0)),
+    "force_ramp_max": ("force ramp plateau, N (default 500)", _checked(float, gt=0)),
     "payload_error_pct": ("declared payload mass error, % of the actual", _as_float),
-    "payload_mass": ("actual payload mass, kg", _as_float),
+    "payload_mass": ("actual payload mass, kg", _checked(float, ge=0)),
     "link_mass_error_pct": ("controller model: link mass error bound, %", _as_float),
     "link_inertia_error_pct": ("controller model: link inertia error bound, %", _as_float),
-    "friction_model": ("controller model friction: modelled or none", _as_friction_model),
+    "friction_model": ("controller model friction: modelled or none", _checked(FrictionModel)),
     "friction_error_pct": ("controller model friction error, % of the true cold value", _as_float),
     "model_seed": ("seed of the controller model's per-link errors", _as_int),
     "perfect_model": ("true: the controller model equals the plant", _as_bool),
-    "noise_std": ("current sensor noise, A (1 sigma)", _as_float),
-    "quantum": ("current quantisation step, A (0 = none)", _as_float),
-    "current_bandwidth_hz": ("current-loop bandwidth, Hz", _as_float),
+    "noise_std": ("current sensor noise, A (1 sigma)", _checked(float, ge=0)),
+    "quantum": ("current quantisation step, A (0 = none)", _checked(float, ge=0)),
+    "current_bandwidth_hz": ("current-loop bandwidth, Hz", _checked(float, gt=0)),
     "drift": ("thermal drift of friction on/off", _as_bool),
-    "drift_time_constant": ("thermal warm-up time constant, s", _as_float),
+    "drift_time_constant": ("thermal warm-up time constant, s", _checked(float, gt=0)),
     "warm_start": ("warm-up already done at t = 0, s", _as_float),
     "stribeck": ("Stribeck breakaway friction on/off", _as_bool),
     "plant_friction_scale": (
         "true friction × the arm's nominal (the model errs on top)",
-        _as_float,
+        _checked(float, ge=0),
     ),
     "profile": (
         "move time law: trapezoid, quintic or smooth (default trapezoid; random-ptp: smooth)",
-        _as_profile,
+        _checked(Profile),
     ),
-    "stop_category": ("stop category: 0 or 1", _as_int),
+    "stop_category": ("stop category: 0 or 1", _checked(int, ge=0, le=1)),
     "ignore_stop": ("true: record stop requests but keep moving", _as_bool),
     "physics_hz": ("physics integration rate, Hz (default 1000)", _as_float),
 }
@@ -461,8 +421,6 @@ def build_config(
     if fixture is not Fixture.NONE and sc.motion in _NO_FIXTURE:
         raise ConfigError(f"{sc.motion.value} has no collision fixture", key="collision")
     collision_cycle = values.get("collision_cycle", sc.collision_cycle)
-    if collision_cycle < 0:
-        raise ConfigError("must be ≥ 0", key="collision_cycle")
     obstacle = None
     ramp = None
     if fixture is Fixture.BOX:
@@ -472,8 +430,6 @@ def build_config(
     elif fixture is Fixture.FORCE_RAMP:
         rate = values.get("force_ramp_rate", 200.0)
         peak = values.get("force_ramp_max", 500.0)
-        if rate <= 0 or peak <= 0:
-            raise ConfigError("force ramp rate and plateau must be positive", key="force_ramp")
         # opposing the motion at mid-stroke: +y for the left→right stroke, up for top→bottom
         direction = (0.0, 1.0, 0.0) if sc.motion is Motion.LEFT_RIGHT else (0.0, 0.0, 1.0)
         ramp = ForceRamp(collision_cycle * cycle + _contact_time_in_cycle(), rate, peak, direction)
@@ -496,10 +452,6 @@ def build_config(
         time_constant=values.get("drift_time_constant", sc.thermal.time_constant),
         warm_start=values.get("warm_start", sc.thermal.warm_start),
     )
-    if values.get("plant_friction_scale", 1.0) < 0:
-        raise ConfigError("must be ≥ 0", key="plant_friction_scale")
-    if thermal.time_constant <= 0:
-        raise ConfigError("must be positive", key="drift_time_constant")
     sensing = arm.sensing
     sensing = dataclasses.replace(
         sensing,
@@ -507,16 +459,10 @@ def build_config(
         quantum=values.get("quantum", sensing.quantum),
         bandwidth_hz=values.get("current_bandwidth_hz", sensing.bandwidth_hz),
     )
-    if sensing.noise_std < 0 or sensing.quantum < 0 or sensing.bandwidth_hz <= 0:
-        raise ConfigError("noise_std and quantum must be ≥ 0, current_bandwidth_hz > 0")
     category = values.get("stop_category", 0)
-    if category not in (0, 1):
-        raise ConfigError(f"expected 0 or 1, got {category}", key="stop_category")
     stop = StopReaction(category=StopCategory(category), ignore=values.get("ignore_stop", False))
     payload = arm.payload
     if "payload_mass" in values:
-        if values["payload_mass"] < 0:
-            raise ConfigError("must be ≥ 0", key="payload_mass")
         payload = dataclasses.replace(payload, mass=values["payload_mass"])
     timing = SimTiming(rate_hz=rate_hz, physics_hz=values.get("physics_hz", 1000.0))
     timing.substeps()  # validates the rate pair now, with a clear message
