@@ -193,7 +193,9 @@ class ProtocolConfig:
         le=1000,
         unit="Hz",
     )
-    counters_rate_hz: float = checked_field(1.0, "", yaml="counters.rate_hz", gt=0, unit="Hz")
+    counters_rate_hz: float = checked_field(
+        1.0, "counter frame rate", yaml="counters.rate_hz", gt=0, unit="Hz"
+    )
     command_max_delta: int = checked_field(
         3,
         "a command's alive counter must be 1..this ahead of the last accepted one",
@@ -371,6 +373,9 @@ class MetricsConfig:
     scrape: a scrape reads the last published values)."""
 
 
+_PROTOCOL_ORDER = ("stop", "status", "counters", "command", "profiles")
+
+
 def section_specs(name: str) -> tuple[Spec, ...]:
     """The declared keys of YAML section ``name``, grouped as the YAML nests them."""
     if name == "pairing":
@@ -379,8 +384,7 @@ def section_specs(name: str) -> tuple[Spec, ...]:
         keys = specs(ProtocolNames, tuple(NAMES_RULES.items())) + tuple(
             s for s in specs(ProtocolConfig) if s.name != "names"
         )
-        order = list(dict.fromkeys(s.yaml.split(".")[0] for s in keys))
-        return tuple(sorted(keys, key=lambda s: order.index(s.yaml.split(".")[0])))
+        return tuple(sorted(keys, key=lambda s: _PROTOCOL_ORDER.index(s.yaml.split(".")[0])))
     return specs(SECTIONS[name])
 
 
