@@ -1,6 +1,6 @@
 """``vcs-edge check-config FILE``: validate a robot config, its DBC and every signal name.
 
-Prints ``FILE: OK`` (and, with ``--show``, every effective key) or the error as
+Prints ``FILE: OK`` (and, with ``--show``, every effective key by its YAML path) or the error as
 ``FILE:LINE: KEY.PATH: message``; exit 0 when valid, 2 when not. It loads the config and builds
 the daemon's objects as ``vcs-edge run`` does (:func:`vcs_edge.cli.run.build_loop`), short of
 opening the bus: whatever ``run`` would reject from the config, this rejects first (the unit's
@@ -22,7 +22,9 @@ def add_subparser(subparsers: Any) -> None:
         description="Validate a robot config. Errors name the file, the line and the key path.",
     )
     parser.add_argument("files", nargs="+", metavar="FILE", help="robot YAML file(s)")
-    parser.add_argument("--show", action="store_true", help="print the effective configuration")
+    parser.add_argument(
+        "--show", action="store_true", help="print every effective key, as the YAML writes it"
+    )
     parser.set_defaults(func=_check)
 
 
