@@ -251,7 +251,7 @@ def _number(spec: Spec, value: Any, *, text: bool, exact: bool) -> Any:
         raise _error(spec, f"{number}")
     low = (r.gt is not None and number <= r.gt) or (r.ge is not None and number < r.ge)
     if low or (r.le is not None and number > r.le) or (r.nonzero and number == 0):
-        raise _error(spec, f"{number:g}")
+        raise _error(spec, f"{number}" if spec.kind is int else f"{number:g}")
     if exact:
         return value
     return number if spec.kind is int else float(number)
@@ -261,10 +261,11 @@ def _error(spec: Spec, got: str) -> ConfigError:
     return ConfigError(f"expected {spec.expected()}, got {got}", key=spec.name)
 
 
-def _describe(value: Any) -> str:
+def kind_of(value: Any) -> str:
+    """What a YAML value is, in words: ``a string``, ``nothing (null)``."""
     if value is None:
         return "nothing (null)"
-    kind = {
+    return {
         dict: "a mapping",
         list: "a list",
         tuple: "a list",
@@ -273,7 +274,12 @@ def _describe(value: Any) -> str:
         int: "an integer",
         float: "a number",
     }.get(type(value), type(value).__name__)
-    return f"{kind} {value!r}"[:200]
+
+
+def _describe(value: Any) -> str:
+    if value is None:
+        return kind_of(value)
+    return f"{kind_of(value)} {value!r}"[:200]
 
 
 def spec_map(cls: type, extra: Mapping[str, Rule] | None = None) -> dict[str, Spec]:

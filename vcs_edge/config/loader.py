@@ -1,5 +1,6 @@
 """Load a robot YAML: its keys read against their declarations (schema.py), the rules that
-involve more than one key, and the DBC checks that make a loaded config one the daemon can run."""
+involve more than one key; the mapping and the DBC checks (signals.py) make a loaded config one
+the daemon can run."""
 
 from __future__ import annotations
 
@@ -11,10 +12,8 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
-from cantools.database.can import Database
-
 from vcs_edge.command_auth import load_key
-from vcs_edge.config.reader import Section, kind, near
+from vcs_edge.config.reader import Section, near
 from vcs_edge.config.schema import (
     CONFIG_FORMAT,
     SECTIONS,
@@ -28,23 +27,19 @@ from vcs_edge.config.schema import (
     SupervisionConfig,
     section_specs,
 )
+from vcs_edge.config.signals import check_against_dbc, read_signals
 from vcs_edge.config.yaml_marks import MAX_CONFIG_BYTES, compose
 from vcs_edge.detector import DEFAULT, PRESETS, DetectorParams
 from vcs_edge.detector import MAX_JOINTS as DETECTOR_MAX_JOINTS
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames import (
-    Codec,
     CodecSpec,
     PairingConfig,
-    Protocol,
     ProtocolNames,
     SignalRef,
-    default_spec,
     load_database,
 )
-from vcs_edge.frames.secoc import MAC_SIGNAL
-from vcs_edge.frames.spec import DEFAULT_MAX_JOINTS
-from vcs_edge.values import Rule, spec_map
+from vcs_edge.values import kind_of
 
 TOP = (
     "format",
@@ -97,7 +92,7 @@ def load_config(path: str | Path) -> RobotConfig:
         raise top.error(f"{detail}{exc.message}", "dbc") from None
 
     signals = top.section("signals")
-    spec = _signals(signals, robot.n_joints)
+    spec = read_signals(signals, robot.n_joints)
     pairing = PairingConfig(**_read(top.section("pairing"), "pairing"))
     protocol = _protocol(top.section("protocol"), base)
     detector = _detector(top.section("detector"), robot.n_joints)
@@ -107,7 +102,7 @@ def load_config(path: str | Path) -> RobotConfig:
     metrics = _metrics(top.section("metrics"))
     top.done()
 
-    _check_against_dbc(db, spec, signals, pairing, protocol, top)
+    check_against_dbc(db, spec, signals, pairing, protocol, top)
     bias0, floor = detector.per_joint(robot.n_joints)
     if max(bias0 + floor) > state.coll_bias_max_a:
         # the daemon would reject its own fresh state file at the next start
@@ -160,10 +155,10 @@ def _bus(s: Section) -> BusConfig:
     if isinstance(channel, int) and not isinstance(channel, bool):
         channel = str(channel)
     if not isinstance(channel, str) or not channel:
-        raise s.error(f"expected a channel name, got {kind(channel)}", "channel")
+        raise s.error(f"expected a channel name, got {kind_of(channel)}", "channel")
     options = s.raw("options", None) or {}
     if not isinstance(options, dict):
-        raise s.error(f"expected a mapping of can.Bus arguments, got {kind(options)}", "options")
+        raise s.error(f"expected a mapping of can.Bus arguments, got {kind_of(options)}", "options")
     for k in options:
         if k in _NOT_OPTIONS:
             raise s.error(f"set {k!r} as a bus key, not in options", f"options.{k}", at_key=True)
@@ -191,71 +186,6 @@ def _can_interfaces() -> frozenset[str]:
         return frozenset()
     return frozenset(VALID_INTERFACES)
 
-
-
-_REF_RULES = {"scale": Rule(nonzero=True)}
-
-
-def _ref(s: Section, *, scale: bool) -> SignalRef:
-    specs = spec_map(SignalRef, _REF_RULES)
-    if not scale:
-        del specs["scale"]
-    s.declare(tuple(specs.values()))
-    ref = SignalRef(**{name: s.value(spec) for name, spec in specs.items()})
-    s.done()
-    return ref
-
-
-def _signals(s: Section, n_joints: int) -> CodecSpec:
-    s.known = ["layout", "signs", "joints", "cycle_counters", "armed", "cycle_start"]
-    layout = s.string("layout", "default" if not s.has("joints") else "explicit")
-    if layout == "default":
-        for key in ("joints", "cycle_counters", "armed", "cycle_start"):
-            if s.has(key):
-                raise s.error(
-                    "not used with layout: default (use layout: explicit)", key, at_key=True
-                )
-        if n_joints > DEFAULT_MAX_JOINTS:
-            raise s.error(
-                f"the default layout carries at most {DEFAULT_MAX_JOINTS} joints", "layout"
-            )
-        signs = s.raw("signs", None)
-        if signs is not None and (
-            not isinstance(signs, list)
-            or len(signs) != n_joints
-            or any(v not in (1, -1) or isinstance(v, bool) for v in signs)
-        ):
-            raise s.error(f"expected a list of {n_joints} values, each 1 or -1", "signs")
-        s.done()
-        return default_spec(n_joints, signs=tuple(signs) if signs else None)
-    if layout != "explicit":
-        raise s.error(f"expected default or explicit, got {layout!r}", "layout")
-    if s.has("signs"):
-        raise s.error(
-            "not used with layout: explicit (give each joint's scale)", "signs", at_key=True
-        )
-    joints = s.raw("joints")
-    if not isinstance(joints, list):
-        raise s.error(f"expected a list of {n_joints} joints, got {kind(joints)}", "joints")
-    if len(joints) != n_joints:
-        raise s.error(f"expected {n_joints} joints (robot.joints), got {len(joints)}", "joints")
-    measured, feedforward = [], []
-    for i, item in enumerate(joints):
-        js = Section(item, s.sub_path(f"joints[{i}]"), s.file, s.marks, ["measured", "feedforward"])
-        measured.append(_ref(js.section("measured", required=True), scale=True))
-        feedforward.append(_ref(js.section("feedforward", required=True), scale=True))
-        js.done()
-    counters_raw = s.raw("cycle_counters", None) or []
-    if not isinstance(counters_raw, list):
-        raise s.error(f"expected a list, got {kind(counters_raw)}", "cycle_counters")
-    counters = tuple(
-        _ref(Section(c, s.sub_path(f"cycle_counters[{i}]"), s.file, s.marks), scale=False)
-        for i, c in enumerate(counters_raw)
-    )
-    armed = _ref(s.section("armed"), scale=False) if s.has("armed") else None
-    cycle_start = _ref(s.section("cycle_start"), scale=False) if s.has("cycle_start") else None
-    s.done()
-    return CodecSpec(tuple(measured), tuple(feedforward), counters, armed, cycle_start)
 
 
 def _protocol(s: Section, base: Path) -> ProtocolConfig:
@@ -379,88 +309,6 @@ def parse_host_port(text: str) -> tuple[str, int]:
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise ValueError(f'expected "HOST:PORT" with a port 0..65535, got {text!r}')
     return host, int(port)
-
-
-def _check_against_dbc(
-    db: Database,
-    spec: CodecSpec,
-    signals: Section,
-    pairing: PairingConfig,
-    protocol: ProtocolConfig,
-    top: Section,
-) -> None:
-    """Build the codec and the protocol once: every name and rule is checked against the DBC.
-    Their errors name a spec field (``measured[2].signal``); map it to the YAML key path."""
-    explicit = signals.has("joints")
-    try:
-        codec = Codec(db, spec)
-    except ConfigError as exc:
-        raise _spec_error(exc, signals, explicit) from None
-    try:
-        frames = Protocol(db, protocol.names)
-    except ConfigError as exc:
-        which = (exc.key or "protocol").split(".")[-1]
-        frames_ = ("stop", "status", "counters", "command")
-        key = f"protocol.{which}.message" if which in frames_ else "protocol"
-        raise ConfigError(exc.message, path=top.file, line=top.marks.line(key), key=key) from None
-    shared = set(codec.data_ids) & {
-        f.data_id for f in (frames.stop, frames.command, frames.status, frames.counters)
-    }
-    if shared:
-        raise top.error(
-            f"a current frame and a protocol frame share the E2E data ID {min(shared)}; each "
-            "protected message needs its own",
-            "dbc",
-        )
-    if protocol.command_key_file is not None and not frames.command_has_mac:
-        raise top.error(
-            f"message {protocol.names.command} has no {MAC_SIGNAL} signal (a whole number of "
-            "bytes, 4..8, little endian): authenticated commands need one, e.g. "
-            "VCS_CommandAuth of the default DBC",
-            "protocol.command.message",
-        )
-    if protocol.n_profiles > frames.max_profiles:
-        raise top.error(
-            f"expected at most {frames.max_profiles} profiles (ActiveProfile width)",
-            "protocol.profiles",
-        )
-    if protocol.stop_repeats > frames.max_repeats:
-        raise top.error(
-            f"expected at most {frames.max_repeats} repeats (RepeatIndex width)",
-            "protocol.stop.repeats",
-        )
-    modulus = codec.layout.counter_modulus
-    if modulus and pairing.max_jump > modulus // 2 - 1:
-        raise top.error(
-            f"expected at most {modulus // 2 - 1} (M/2 − 1 for cycle counters modulo {modulus}; "
-            f"that already takes every counter up to M/2 ahead), got {pairing.max_jump}",
-            "pairing.max_jump",
-        )
-    if len(spec.measured) > frames.max_joints:
-        raise top.error(f"the stop frame's JointMask has {frames.max_joints} bits", "robot.joints")
-    ours = {(m.frame_id, m.is_extended) for m in (frames.stop, frames.status, frames.counters)}
-    ours.add((frames.command.frame_id, frames.command.is_extended))
-    clash = ours & set(codec.frames)
-    if clash:
-        raise top.error(
-            "a protocol frame is also mapped as a current frame: "
-            + ", ".join(f"0x{fid:X}" for fid, _ in sorted(clash)),
-            "signals",
-        )
-
-
-def _spec_error(exc: ConfigError, signals: Section, explicit: bool) -> ConfigError:
-    key = exc.key or ""
-    if not explicit:
-        path = signals.sub_path("layout")
-    else:
-        m = re.fullmatch(r"(measured|feedforward)\[(\d+)\](.*)", key)
-        if m:
-            path = signals.sub_path(f"joints[{m.group(2)}].{m.group(1)}{m.group(3)}")
-        else:
-            path = signals.sub_path(key) if key else signals.path
-    line = signals.marks.line(path)
-    return ConfigError(exc.message, path=signals.file, line=line, key=path)
 
 
 def iter_keys(config: RobotConfig) -> Iterator[tuple[str, Any]]:

@@ -9,7 +9,7 @@ from typing import Any
 
 from vcs_edge.config.yaml_marks import Marks
 from vcs_edge.errors import ConfigError
-from vcs_edge.values import Spec, convert
+from vcs_edge.values import Spec, convert, kind_of
 
 _MISSING = object()
 
@@ -28,7 +28,7 @@ class Section:
         if data is None:
             data = {}
         if not isinstance(data, dict):
-            raise self.error(f"expected a mapping, got {kind(data)}")
+            raise self.error(f"expected a mapping, got {kind_of(data)}")
         self.data: dict[str, Any] = data
         self._used: set[str] = set()
         self._children: dict[str, Section] = {}
@@ -99,7 +99,7 @@ class Section:
         if value is default and key not in self.data:
             return value
         if not isinstance(value, str) or not value:
-            raise self.error(f"expected a non-empty string, got {kind(value)}", key)
+            raise self.error(f"expected a non-empty string, got {kind_of(value)}", key)
         return value
 
     def consume(self) -> None:
@@ -121,16 +121,3 @@ def near(word: str, choices: list[str]) -> str:
     if choices:
         return f"; expected one of {', '.join(choices)}"
     return ""
-
-
-def kind(value: Any) -> str:
-    if value is None:
-        return "nothing (null)"
-    return {
-        dict: "a mapping",
-        list: "a list",
-        str: "a string",
-        bool: "a boolean",
-        int: "an integer",
-        float: "a number",
-    }.get(type(value), type(value).__name__)
