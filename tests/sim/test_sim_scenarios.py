@@ -211,3 +211,16 @@ def test_a_stop_requested_from_another_thread_takes_effect_at_the_next_cycle() -
     assert sim.result.stop_t == pytest.approx(t_request)
     assert sim.result.stop_reason == "bus stop frame"
     assert sim.state is MotionState.DRIVES_OFF
+
+
+def test_overrides_take_command_line_words_and_check_their_range() -> None:
+    from vcs_edge.sim.params import Profile
+    from vcs_edge.sim.scenarios import OVERRIDES
+
+    assert OVERRIDES["collision"][1]("collision", "yes") is True
+    assert OVERRIDES["profile"][1]("profile", "QUINTIC") is Profile.QUINTIC
+    assert OVERRIDES["collision_cycle"][1]("collision_cycle", "2") == 2
+    for key, value in (("collision_cycle", -1), ("noise_std", "-0.1"), ("stop_category", 2)):
+        with pytest.raises(ConfigError) as info:
+            build_config("paper-left-right-eos", **{key: value})
+        assert info.value.key == key and "expected" in info.value.message

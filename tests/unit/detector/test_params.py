@@ -226,3 +226,35 @@ def test_as_dict_is_plain() -> None:
     assert d["bias_guard"] == "committed-ident" and d["coll_bias0_a"] == [1.0, 2.0]
     assert DEFAULT.updated({k: v for k, v in d.items() if k != "preset"}) == DetectorParams(
         coll_bias0_a=(1.0, 2.0))
+
+
+# ------------------------------------------- the shared value check (vcs_edge/values.py)
+
+
+def test_a_parameter_is_read_as_its_annotated_type_with_its_declared_range():
+    from vcs_edge.values import checked_field, convert, spec_map
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        count: int = checked_field(3, ge=1)
+        gain: float | None = checked_field(None, gt=0)
+
+    specs = spec_map(Params)
+    assert convert(specs["count"], 4) == 4 and isinstance(convert(specs["count"], 4), int)
+    with pytest.raises(ConfigError, match="integer ≥ 1") as err:
+        convert(specs["count"], 2.5)  # an int field never becomes a float
+    assert err.value.key == "count"
+    assert convert(specs["gain"], 2) == 2.0 and isinstance(convert(specs["gain"], 2), float)
+    assert convert(specs["gain"], None) is None
+    with pytest.raises(ConfigError, match="> 0 or null"):
+        convert(specs["gain"], 0)
+    assert DEFAULT.updated({"filter_order": 3}).filter_order == 3
+    assert isinstance(DEFAULT.updated({"alpha": 2}).alpha, float)
+
+
+def test_the_constructor_rejects_a_wrong_type_as_a_config_error():
+    with pytest.raises(ConfigError) as err:
+        DetectorParams(filter_cutoff_hz="15")  # type: ignore[arg-type]  # a wrong type on purpose
+    assert err.value.key == "filter_cutoff_hz"
+    with pytest.raises(ConfigError, match="true or false"):
+        DetectorParams(residue_filtered=1)  # type: ignore[arg-type]
