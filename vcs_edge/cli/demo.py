@@ -37,7 +37,6 @@ if TYPE_CHECKING:
 DEFAULT_SCENARIO = "paper-left-right-eos"
 DEFAULT_OUT_DIR = "vcs-edge-demo"
 PLOT_NAME = "demo-event.png"
-MAX_EVENT_WINDOW_S = 60.0  # the config's limit for events.pre_s
 
 
 Emit = Callable[[dict[str, Any]], None]
@@ -157,7 +156,7 @@ def run_demo(
     the daemon's endpoint there (an ``endpoint`` event gives its URL), for ``hold_s`` more after
     the run; ``pace``: X times real time; ``on_sample``: the daemon's
     :attr:`~vcs_edge.daemon.Daemon.on_sample`."""
-    from vcs_edge.config import load_config
+    from vcs_edge.config import EVENT_WINDOW_MAX_S, load_config
     from vcs_edge.daemon import iter_events
     from vcs_edge.daemon.lockstep import LockStep, private_channel
     from vcs_edge.frames import (
@@ -187,7 +186,7 @@ def run_demo(
             bus=replace(base.bus, interface="virtual", channel=channel, bitrate=None),
             state=replace(base.state, dir=state_dir),
             # The event window covers the whole run: learning, set and the collision in one plot.
-            events=replace(base.events, dir=events_dir, pre_s=min(duration, MAX_EVENT_WINDOW_S)),
+            events=replace(base.events, dir=events_dir, pre_s=min(duration, EVENT_WINDOW_MAX_S)),
         )
         protocol = config.protocol_frames()
 
