@@ -57,7 +57,7 @@ def _matplotlib() -> tuple[Any, Any]:
 
 def load_event(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(meta, arrays)`` of an event file, or :class:`InputError` naming the file."""
-    from vcs_edge.daemon.events import read_event
+    from vcs_edge.eventfile import read_event
 
     if not path.is_file():
         raise InputError("no such event file", path=str(path))

@@ -8,6 +8,7 @@ from cantools.database.can import Database
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from vcs_edge.detector import SensitivityState
 from vcs_edge.errors import ConfigError, FrameError
 from vcs_edge.frames import (
     Command,
@@ -19,7 +20,6 @@ from vcs_edge.frames import (
     Protocol,
     ProtocolNames,
     RejectReason,
-    SensitivityState,
     Status,
     StatusCounters,
     StopFrame,
@@ -180,11 +180,11 @@ def test_status_profile_beyond_the_field_is_refused(protocol: Protocol) -> None:
 
 def test_sensitivity_state_is_the_detectors_enum(protocol: Protocol) -> None:
     """One enum: the status frame carries the detector's SensitivityState (no name mapping)."""
-    import vcs_edge.detector
-    import vcs_edge.frames.protocol
+    import typing
 
-    assert SensitivityState is vcs_edge.detector.SensitivityState
-    assert vcs_edge.frames.protocol.SensitivityState is SensitivityState
+    import vcs_edge.detector
+
+    assert typing.get_type_hints(Status)["sensitivity"] is SensitivityState
     assert {e.name: e.value for e in SensitivityState} == {
         "IDLE": 0,
         "INIT": 1,

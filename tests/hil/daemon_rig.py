@@ -825,7 +825,7 @@ class Recorder:
 
 def events(directory: Path, kind: str | None = None) -> list[dict[str, Any]]:
     """Metadata of the daemon's event files, oldest first (``vcs_edge.daemon.read_meta``)."""
-    from vcs_edge.daemon import read_meta
+    from vcs_edge.eventfile import read_meta
 
     if not directory.is_dir():
         return []

@@ -162,7 +162,8 @@ def ramp_run(rig: r.Rig, cfg: Path, *, adapt: bool, record: bool = False) -> Ram
     """The force ramp (contact 3.9 s after arming) through a fresh daemon; with ``adapt`` an
     ADAPT_REQ is sent with cansend before the robot arms (it takes effect with the first
     armed sample, at the start of work cycle 0)."""
-    from vcs_edge.frames import CommandCode, CommandResult, DaemonState, SensitivityState
+    from vcs_edge.detector import SensitivityState
+    from vcs_edge.frames import CommandCode, CommandResult, DaemonState
 
     name = "adapt" if adapt else "basic"
     obs = rig.observer()

@@ -8,8 +8,7 @@ import logging
 
 import can
 
-from vcs_edge.daemon import read_event, read_meta
-from vcs_edge.daemon.events import event_files
+from vcs_edge.eventfile import event_files, read_event, read_meta
 from vcs_edge.frames import (
     CommandCode,
     CommandResult,

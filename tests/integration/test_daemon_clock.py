@@ -13,8 +13,7 @@ import random
 
 import pytest
 
-from vcs_edge.daemon import read_meta
-from vcs_edge.daemon.events import event_files
+from vcs_edge.eventfile import event_files, read_meta
 from vcs_edge.frames import DaemonState, StopReason
 
 from .test_daemon_bus import warm

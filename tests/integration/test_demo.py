@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from vcs_edge.cli import main
-from vcs_edge.daemon import read_meta
+from vcs_edge.eventfile import read_meta
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -32,9 +32,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.unit.test_journal_encoding import _recorder
-from vcs_edge.daemon import read_meta
-from vcs_edge.daemon.events import event_files
 from vcs_edge.daemon.journal import MESSAGE_IDS, JournalEvents, JournalSender
+from vcs_edge.eventfile import event_files, read_meta
 from vcs_edge.frames import DaemonState
 
 from .test_daemon_bus import bus_off, warm

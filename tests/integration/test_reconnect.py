@@ -34,8 +34,8 @@ import pytest
 
 from vcs_edge.config import RobotConfig, load_config
 from vcs_edge.daemon import DaemonLoop, IoWorker, Notifier
-from vcs_edge.daemon.events import read_meta
 from vcs_edge.errors import BusFault
+from vcs_edge.eventfile import read_meta
 from vcs_edge.frames import Command, CommandCode, CommandResult, DaemonState, Status, StopReason
 
 from .conftest import write_config

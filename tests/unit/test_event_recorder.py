@@ -10,8 +10,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vcs_edge.daemon.events import FLOAT_FIELDS, EventRecorder, IoWorker, event_files, read_event
+from vcs_edge.daemon.events import EventRecorder, IoWorker
 from vcs_edge.detector import Decision, MotionState, SensitivityState
+from vcs_edge.eventfile import FLOAT_FIELDS, event_files, read_event
 from vcs_edge.frames.pairing import Sample
 from vcs_edge.pipeline import Step
 

@@ -15,8 +15,8 @@ import pytest
 from vcs_edge.cli import main
 from vcs_edge.config import load_config
 from vcs_edge.daemon import Daemon, IoWorker
-from vcs_edge.daemon.events import event_files
 from vcs_edge.errors import InputError
+from vcs_edge.eventfile import event_files
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 PNG = b"\x89PNG\r\n\x1a\n"

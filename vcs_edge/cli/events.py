@@ -29,7 +29,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _events(args: argparse.Namespace) -> int:
-    from vcs_edge.daemon.events import iter_events
+    from vcs_edge.eventfile import iter_events
 
     if args.dir:
         directory = Path(args.dir)

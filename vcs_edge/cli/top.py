@@ -108,7 +108,7 @@ class Reader:
 
     def _events(self) -> tuple[list[EventLine], str | None]:
         """The last few event files; each file's meta is read once (files are written whole)."""
-        from vcs_edge.daemon.events import event_files, read_meta
+        from vcs_edge.eventfile import event_files, read_meta
         from vcs_edge.metrics.view import N_EVENTS, EventLine
 
         if self.events_dir is None:

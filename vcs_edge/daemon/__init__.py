@@ -12,11 +12,12 @@ See docs/daemon.md.
 """
 
 from vcs_edge.daemon.core import Daemon, joint_mask
-from vcs_edge.daemon.events import EventRecorder, IoWorker, iter_events, read_event, read_meta
+from vcs_edge.daemon.events import EventRecorder, IoWorker
 from vcs_edge.daemon.loop import DaemonLoop, open_bus, receive_filters
 from vcs_edge.daemon.states import Action, Input, Transition, transition
 from vcs_edge.daemon.store import StateStore
 from vcs_edge.daemon.systemd import Notifier
+from vcs_edge.eventfile import iter_events, read_event, read_meta  # kept for cli/demo.py
 
 __all__ = [
     "Action",

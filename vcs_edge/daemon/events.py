@@ -1,15 +1,8 @@
 """Event files: a window of signals around each collision and fault, written off the stop path.
 
-Format (``EVENTS_DIR/<UTC time>-<seq>-<kind>.npz``, numpy's compressed npz):
-
-* ``meta``: a 0-d string array holding one JSON object (see :func:`read_meta`; docs/daemon.md);
-* ``t`` (N,) sample times, s; ``measured`` (I), ``feedforward`` (I_DM), ``residue`` (R),
-  ``s_coll``, ``s_ident``, ``m_err``, ``coll_bias`` (N, n) in A; ``collision`` (N, n) bool;
-  ``motion`` (N, n) int8 (MotionState values); ``sensitivity`` (N,) int8;
-  ``daemon_state`` (N,) int8 (DaemonState values).
-
-The pre-window (``events.pre_s``) is a ring of the last samples; the post-window
-(``events.post_s``) is collected after the trigger, and the file is written by the
+The file format and its readers are :mod:`vcs_edge.eventfile` (``plot`` and the CLI read them
+without the daemon). The pre-window (``events.pre_s``) is a ring of the last samples; the
+post-window (``events.post_s``) is collected after the trigger, and the file is written by the
 :class:`IoWorker` thread, so the stop frame never waits for disk. Retention: after each write
 the oldest files are deleted until the directory holds at most ``events.max_mb``. Then the
 ``on_written(path, meta)`` hook runs, in the worker too (the journal entry, :mod:`.journal`).
@@ -28,16 +21,16 @@ import struct
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from vcs_edge.eventfile import FLOAT_FIELDS, SUFFIX, event_files
 from vcs_edge.fileio import atomic_write
 from vcs_edge.pipeline import Step
 
 log = logging.getLogger(__name__)
 
-SUFFIX = ".npz"
 MAX_RATE_HZ = 10_000
 """The fastest control rate the pre-window ring is sized for (rows = pre_s · this)."""
 
@@ -105,9 +98,6 @@ Row = tuple[Any, ...]
 (``struct``, 8 bytes a value; a quarter of the time ``array('d')`` takes to fill): the
 pre-window holds 2 s of samples at any rate the bus carries, and boxed floats would take about
 five times the memory."""
-
-FLOAT_FIELDS = ("measured", "feedforward", "residue", "s_coll", "s_ident", "m_err", "coll_bias")
-"""The event file's float arrays, (N, n) each, in the order a row's ``values`` packs them."""
 
 
 class _Pending:
@@ -230,9 +220,9 @@ class EventRecorder:
         }
         arrays["t"] = np.array([r[0] for r in rows], dtype=float)
         arrays["collision"] = np.array([r[2] for r in rows], dtype=bool).reshape(shape)
-        arrays["motion"] = np.array(
-            [[m.value for m in r[3]] for r in rows], dtype=np.int8
-        ).reshape(shape)
+        arrays["motion"] = np.array([[m.value for m in r[3]] for r in rows], dtype=np.int8).reshape(
+            shape
+        )
         arrays["sensitivity"] = np.array([r[4].value for r in rows], dtype=np.int8)
         arrays["daemon_state"] = np.array([r[5] for r in rows], dtype=np.int8)
 
@@ -253,14 +243,6 @@ class EventRecorder:
             except Exception:
                 log.exception("event hook failed for %s", name)
         return path
-
-
-def event_files(directory: Path) -> list[Path]:
-    """Event files, oldest first (names start with the UTC time)."""
-    try:
-        return sorted(p for p in Path(directory).iterdir() if p.name.endswith(SUFFIX))
-    except FileNotFoundError:
-        return []
 
 
 def enforce_retention(directory: Path, max_bytes: int) -> int:
@@ -284,29 +266,3 @@ def enforce_retention(directory: Path, max_bytes: int) -> int:
             pass
         total -= size
     return deleted
-
-
-def read_meta(path: Path) -> dict[str, Any]:
-    import numpy as np
-
-    with np.load(path, allow_pickle=False) as data:
-        meta: dict[str, Any] = json.loads(str(data["meta"]))
-    return meta
-
-
-def read_event(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``(meta, arrays)`` of one event file."""
-    import numpy as np
-
-    with np.load(path, allow_pickle=False) as data:
-        arrays = {k: data[k] for k in data.files if k != "meta"}
-        meta: dict[str, Any] = json.loads(str(data["meta"]))
-    return meta, arrays
-
-
-def iter_events(directory: Path) -> Iterator[tuple[Path, dict[str, Any] | None]]:
-    for p in event_files(directory):
-        try:
-            yield p, read_meta(p)
-        except Exception:  # a damaged file is listed, not fatal
-            yield p, None

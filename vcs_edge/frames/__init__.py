@@ -10,7 +10,9 @@
 Layouts are never written by hand here: they come from the DBC (``configs/vcs_edge.dbc``).
 """
 
-from vcs_edge.detector import SensitivityState  # the status frame's signal: one enum, re-exported
+# The detector's enum (its home); kept here only until daemon/core.py and cli/demo.py import it
+# from vcs_edge.detector.
+from vcs_edge.detector import SensitivityState
 from vcs_edge.frames.busload import bus_load, frame_bits
 from vcs_edge.frames.codec import Codec, CycleLayout, FramePart, Slot, can_filters_for
 from vcs_edge.frames.e2e import crc8_sae_j1850, e2e_crc

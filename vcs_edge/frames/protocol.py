@@ -3,8 +3,7 @@
 Layouts come from the DBC (message names in :class:`ProtocolNames`); this module adds meaning
 (enums), the E2E CRC and alive counter (:mod:`vcs_edge.frames.e2e`) and the command validator.
 The ``SensitivityState`` signal carries the detector's own
-:class:`vcs_edge.detector.SensitivityState` (its values are the wire values); it is re-exported
-here and from :mod:`vcs_edge.frames` under the same name.
+:class:`vcs_edge.detector.SensitivityState` (its values are the wire values).
 
 Decisions (see docs/protocol.md):
 
@@ -33,7 +32,7 @@ import cantools
 from can.typechecking import CanFilter
 from cantools.database.can import Database, Message
 
-from vcs_edge.detector import SensitivityState as SensitivityState  # re-exported (old home)
+from vcs_edge.detector import SensitivityState
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames._dbc import near_matches, raw_bounds
 from vcs_edge.frames.codec import can_filters_for

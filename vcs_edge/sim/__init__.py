@@ -23,10 +23,10 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from vcs_edge.sim._deps import SimDependencyError
     from vcs_edge.sim.params import Pacing, StopCategory
+    from vcs_edge.sim.run_config import SimConfig
     from vcs_edge.sim.scenarios import SCENARIOS, build_config, list_scenarios
     from vcs_edge.sim.simulation import (
         MotionState,
-        SimConfig,
         SimResult,
         SimSample,
         Simulation,
@@ -40,7 +40,7 @@ _EXPORTS = {
     "build_config": "vcs_edge.sim.scenarios",
     "list_scenarios": "vcs_edge.sim.scenarios",
     "MotionState": "vcs_edge.sim.simulation",
-    "SimConfig": "vcs_edge.sim.simulation",
+    "SimConfig": "vcs_edge.sim.run_config",
     "SimResult": "vcs_edge.sim.simulation",
     "SimSample": "vcs_edge.sim.simulation",
     "Simulation": "vcs_edge.sim.simulation",

@@ -33,7 +33,7 @@ from vcs_edge.sim.params import (
     StopReaction,
     ThermalDrift,
 )
-from vcs_edge.sim.simulation import SimConfig
+from vcs_edge.sim.run_config import SimConfig
 from vcs_edge.sim.trajectory import Dwell, JointMove, LinearMove, Program
 
 DWELL = 0.3  # s, at each end of a stroke

@@ -23,7 +23,7 @@ import math
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
@@ -40,20 +40,15 @@ from vcs_edge.sim.cell import (
     calibrate_obstacle,
     contact_mass,
 )
-from vcs_edge.sim.collision import ForceRamp, Obstacle
+from vcs_edge.sim.collision import ForceRamp
 from vcs_edge.sim.params import (
-    CurrentSensing,
     FeedbackGains,
     FrictionModel,
-    ModelError,
     Pacing,
-    Payload,
-    RobotEffects,
-    SimTiming,
     StopCategory,
-    StopReaction,
 )
-from vcs_edge.sim.trajectory import Kinematics, Program, ReferenceTable, sample_program
+from vcs_edge.sim.run_config import SimConfig
+from vcs_edge.sim.trajectory import Kinematics, ReferenceTable, sample_program
 
 _FRICTION_UPDATE_PERIOD = 0.1  # s between thermal-drift updates of the plant's friction
 _MODEL_SIGN_VELOCITY = 0.002  # rad/s: the controller's smoothed sign() in its Coulomb term
@@ -110,24 +105,6 @@ class MotionState(Enum):
     BRAKING = "braking"  # cat 1: controlled ramp to zero velocity
     DRIVES_OFF = "drives_off"  # power removed, brakes not yet engaged
     BRAKED = "braked"
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Everything a run depends on. Same config and seed: same samples, bit for bit."""
-
-    program: Program
-    arm: str = "ns12"
-    timing: SimTiming = field(default_factory=SimTiming)
-    sensing: CurrentSensing = field(default_factory=CurrentSensing)
-    effects: RobotEffects = field(default_factory=RobotEffects)
-    model_error: ModelError = field(default_factory=ModelError)
-    gains: FeedbackGains = field(default_factory=FeedbackGains)
-    stop: StopReaction = field(default_factory=StopReaction)
-    payload: Payload | None = None  # None: the arm's default payload
-    obstacle: Obstacle | None = None
-    force_ramp: ForceRamp | None = None
-    seed: int = 0  # sensor noise
 
 
 class Simulation:
