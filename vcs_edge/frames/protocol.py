@@ -70,7 +70,7 @@ class StopReason(IntEnum):
     FAULT_INPUT_LOSS = 2  # current frames missing or too many incomplete cycles
     FAULT_BUS = 3  # bus-off, error passive, send failure
     FAULT_INTERNAL = 4  # detector or daemon error
-    FAULT_OVERRUN = 5  # processing fell behind the control cycle
+    # 5 is free: it was FAULT_OVERRUN, never sent; a new reason takes 7, not 5
     FAULT_FOREIGN_TX = 6  # conflicting current frames: a second transmitter on our IDs
 
 
@@ -526,15 +526,6 @@ class Protocol:
         assert freshness % COUNTER_MODULUS == command.counter % COUNTER_MODULUS
         values[MAC_SIGNAL] = auth.mac_value(msg.data, freshness)
         return self.command.encode(values)
-
-    def decode_command(self, msg: can.Message) -> Command:
-        """ID, DLC and CRC checked command (no counter rule: see :class:`CommandValidator`)."""
-        raw = self.command.decode(msg, check_ranges=False)  # a bad code is UNKNOWN_COMMAND
-        return Command(
-            code=_enum(CommandCode, raw["Command"], msg, "Command", RejectReason.UNKNOWN_COMMAND),
-            argument=raw["Argument"],
-            counter=raw[COUNTER_SIGNAL],
-        )
 
 
 def _mac_field(frame: E2EFrame) -> tuple[int, int] | None:
