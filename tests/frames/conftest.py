@@ -61,3 +61,11 @@ def codec6(db: Database) -> Codec:
 @pytest.fixture(scope="session")
 def protocol(db: Database) -> Protocol:
     return Protocol(db)
+
+
+def passes(filters: list[dict[str, int | bool]], fid: int, ext: bool) -> bool:
+    """python-can's rule (BusABC._matches_filters), written out for the test."""
+    return any(
+        f["extended"] is ext and (int(f["can_id"]) ^ fid) & int(f["can_mask"]) == 0
+        for f in filters
+    )

@@ -28,7 +28,7 @@ from vcs_edge.frames import (
     load_database,
 )
 
-from .conftest import CIA_RATED_A, DEFAULT_DBC, cia402_spec, dbc_from_text
+from .conftest import CIA_RATED_A, DEFAULT_DBC, cia402_spec, dbc_from_text, passes
 
 
 def config_error(db: Database, spec: CodecSpec) -> ConfigError:
@@ -165,12 +165,13 @@ def test_twelve_joints_take_four_plus_four_frames(db: Database) -> None:
 
 def test_can_filters_pass_exactly_the_codec_frames(codec6: Codec) -> None:
     # 0x100, 0x101, 0x110, 0x111: bits 0 and 4 free
-    assert codec6.can_filters == [{"can_id": 0x100, "can_mask": 0x7EE, "extended": False}]
+    filters = can_filters_for(codec6.frames)  # as the daemon's receive_filters builds them
+    assert filters == [{"can_id": 0x100, "can_mask": 0x7EE, "extended": False}]
     # 0x102 is a current frame of the protocol, not of a six-joint robot
     with (
         can.Bus(interface="virtual", channel="vcs-frames-test", receive_own_messages=False) as tx,
         can.Bus(
-            interface="virtual", channel="vcs-frames-test", can_filters=codec6.can_filters
+            interface="virtual", channel="vcs-frames-test", can_filters=filters
         ) as rx,
     ):
         for fid, ext in [
@@ -185,14 +186,6 @@ def test_can_filters_pass_exactly_the_codec_frames(codec6: Codec) -> None:
         while (m := rx.recv(timeout=0.05)) is not None:
             got.append((m.arbitration_id, m.is_extended_id))
     assert got == [(0x100, False), (0x111, False)]
-
-
-def _passes(filters: list[dict[str, int | bool]], fid: int, ext: bool) -> bool:
-    """python-can's rule (BusABC._matches_filters), written out for the test."""
-    return any(
-        f["extended"] is ext and (int(f["can_id"]) ^ fid) & int(f["can_mask"]) == 0
-        for f in filters
-    )
 
 
 @settings(max_examples=200, deadline=None)
@@ -215,7 +208,7 @@ def test_merged_can_filters_pass_exactly_the_frames_given(
     for fid, ext in [*frames, *probes, *[(f ^ 1, e) for f, e in frames]]:
         if not ext and fid > 0x7FF:
             continue  # no such standard ID
-        assert _passes(filters, fid, ext) is ((fid, ext) in set(frames)), (fid, ext, filters)
+        assert passes(filters, fid, ext) is ((fid, ext) in set(frames)), (fid, ext, filters)
 
 
 def test_can_filters_merge_a_block_of_ids_into_one() -> None:

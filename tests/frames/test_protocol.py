@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import can
 import pytest
 from cantools.database.can import Database
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from vcs_edge.config import load_config
+from vcs_edge.daemon import receive_filters
 from vcs_edge.detector import SensitivityState
 from vcs_edge.errors import ConfigError, FrameError
 from vcs_edge.frames import (
@@ -28,7 +32,7 @@ from vcs_edge.frames import (
 )
 from vcs_edge.frames.e2e import e2e_crc
 
-from .conftest import CIA402_DBC, DEFAULT_DBC, dbc_from_text
+from .conftest import CIA402_DBC, CONFIGS, DEFAULT_DBC, dbc_from_text, passes
 
 
 def msg(frame_id: int, data: bytes, **kw: object) -> can.Message:
@@ -49,8 +53,9 @@ def test_stop_frame_bytes_match_hand_computation(protocol: Protocol) -> None:
     assert bytes(out.data) == bytes.fromhex("2D 03 05 00 01")
 
 
-def test_stop_burst_keeps_counter_and_numbers_repeats(protocol: Protocol) -> None:
-    burst = protocol.stop_burst(0x3F, StopReason.FAULT_BUS, counter=17, repeats=3)
+def test_stop_copies_keep_counter_and_number_repeats(protocol: Protocol) -> None:
+    """The daemon's K copies of one stop event: encode_stop with RepeatIndex 0..K-1."""
+    burst = [protocol.encode_stop(StopFrame(0x3F, StopReason.FAULT_BUS, 17, k)) for k in range(3)]
     decoded = [protocol.decode_stop(m) for m in burst]
     assert [d.counter for d in decoded] == [1, 1, 1]  # 17 mod 16
     assert [d.repeat for d in decoded] == [0, 1, 2]
@@ -60,11 +65,18 @@ def test_stop_burst_keeps_counter_and_numbers_repeats(protocol: Protocol) -> Non
 
 
 @pytest.mark.parametrize("repeats", [0, 17])
-def test_stop_burst_refuses_repeat_counts_the_frame_cannot_number(
-    protocol: Protocol, repeats: int
+def test_stop_repeat_counts_the_frame_cannot_number_are_refused(
+    protocol: Protocol, tmp_path: Path, repeats: int
 ) -> None:
-    with pytest.raises(ValueError, match="repeats"):
-        protocol.stop_burst(1, StopReason.COLLISION, 0, repeats)
+    assert protocol.max_repeats == 16  # RepeatIndex: 4 bits
+    path = tmp_path / "robot.yaml"
+    path.write_text(
+        "robot: {joints: 6}\nbus: {interface: virtual, channel: x}\n"
+        f"dbc: {DEFAULT_DBC}\nprotocol:\n  stop: {{repeats: {repeats}}}\n"
+    )
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert info.value.key == "protocol.stop.repeats"
 
 
 def test_stop_mask_wider_than_the_frame_is_refused(protocol: Protocol) -> None:
@@ -375,8 +387,13 @@ def test_validator_parameters_are_checked(
     assert info.value.key == key
 
 
-def test_protocol_filters_receive_only_commands(protocol: Protocol) -> None:
-    assert protocol.can_filters == [{"can_id": 0x0A0, "can_mask": 0x7FF, "extended": False}]
+def test_daemon_filters_receive_the_command_frame_and_no_other_protocol_frame() -> None:
+    config = load_config(CONFIGS / "ns12.yaml")
+    filters = receive_filters(config)
+    protocol = config.protocol_frames()
+    assert passes(filters, protocol.command.frame_id, False)
+    for frame in (protocol.stop, protocol.status):
+        assert not passes(filters, frame.frame_id, frame.is_extended)
 
 
 # --- the DBCs and the enums agree --------------------------------------------------------

@@ -350,11 +350,6 @@ class Codec:
         """``(frame_id, is_extended)`` of every frame the codec decodes."""
         return tuple((s.frame_id, s.is_extended) for s in self.layout.slots)
 
-    @property
-    def can_filters(self) -> list[CanFilter]:
-        """python-can ``can_filters`` passing exactly the codec's frames (for kernel filters)."""
-        return can_filters_for(self.frames)
-
     def seal(self, frame_id: int, data: bytearray, *, is_extended: bool = False) -> None:
         """Fill in the E2E CRC of a current frame whose payload was changed in place (a frame
         player patching the cycle counter); nothing for an unprotected message."""

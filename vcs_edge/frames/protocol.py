@@ -29,13 +29,11 @@ from typing import TypeVar
 
 import can
 import cantools
-from can.typechecking import CanFilter
 from cantools.database.can import Database, Message
 
 from vcs_edge.detector import SensitivityState
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames._dbc import near_matches, raw_bounds
-from vcs_edge.frames.codec import can_filters_for
 from vcs_edge.frames.e2e import (
     COUNTER_MODULUS,
     CRC_SIGNAL,
@@ -382,11 +380,6 @@ class Protocol:
         self.max_profiles = 1 << self.status.message.get_signal_by_name("ActiveProfile").length
         self.max_repeats = 1 << self.stop.message.get_signal_by_name("RepeatIndex").length
 
-    @property
-    def can_filters(self) -> list[CanFilter]:
-        """Receive filter for the daemon: the command frame."""
-        return can_filters_for([(self.command.frame_id, self.command.is_extended)])
-
     # --- stop ----------------------------------------------------------------------------
 
     def encode_stop(self, stop: StopFrame) -> can.Message:
@@ -400,18 +393,6 @@ class Protocol:
                 "Reason": int(StopReason(stop.reason)),
             }
         )
-
-    def stop_burst(
-        self, joint_mask: int, reason: StopReason, counter: int, repeats: int
-    ) -> list[can.Message]:
-        """The ``repeats`` copies of one stop event (same counter, RepeatIndex 0..repeats-1).
-        When and how far apart to send them is the daemon's business."""
-        if not 1 <= repeats <= self.max_repeats:
-            raise ValueError(f"repeats must be 1..{self.max_repeats}, got {repeats}")
-        return [
-            self.encode_stop(StopFrame(joint_mask, reason, counter, repeat))
-            for repeat in range(repeats)
-        ]
 
     def decode_stop(self, msg: can.Message) -> StopFrame:
         raw = self.stop.decode(msg)
