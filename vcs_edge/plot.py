@@ -218,27 +218,9 @@ def figure(
         fig.axes[-1].set_xlabel("t [s], around the trip")
 
     for ts in set_times:
-        strip.axvline(ts, color="#08519c", lw=1.0, ls=":")
-        strip.annotate(
-            "set",
-            (ts, 1.0),
-            xycoords=("data", "axes fraction"),
-            xytext=(2, 2),
-            textcoords="offset points",
-            fontsize=8,
-            color="#08519c",
-        )
+        _mark(strip, ts, "set", "#08519c", ls=":")
     if t_trip is not None:
-        strip.axvline(t_trip, color=_COLL_COLOR, lw=1.0)
-        strip.annotate(
-            "trip",
-            (t_trip, 1.0),
-            xycoords=("data", "axes fraction"),
-            xytext=(2, 2),
-            textcoords="offset points",
-            fontsize=8,
-            color=_COLL_COLOR,
-        )
+        _mark(strip, t_trip, "trip", _COLL_COLOR)
 
     handles, labels = axes[0].get_legend_handles_labels()
     keep = dict(zip(labels, handles, strict=True))
@@ -253,6 +235,20 @@ def figure(
     )
     fig.suptitle(_title(meta, title), fontsize=10)
     return fig
+
+
+def _mark(strip: Any, t: float, label: str, color: str, *, ls: str = "-") -> None:
+    """A vertical line across the top strip, labelled at its top."""
+    strip.axvline(t, color=color, lw=1.0, ls=ls)
+    strip.annotate(
+        label,
+        (t, 1.0),
+        xycoords=("data", "axes fraction"),
+        xytext=(2, 2),
+        textcoords="offset points",
+        fontsize=8,
+        color=color,
+    )
 
 
 def _title(meta: Mapping[str, Any], name: str) -> str:

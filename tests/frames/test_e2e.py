@@ -7,19 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.crc8 import crc8_by_hand
 from vcs_edge.frames import crc8_sae_j1850, e2e_crc
 from vcs_edge.frames.e2e import counter_delta
-
-
-def bitwise_j1850(data: bytes) -> int:
-    """Reference: shift register, one bit at a time (no table)."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
 
 # AUTOSAR SWS CRC Library, CRC8 (SAE J1850) check table, plus the catalogue check value.
 VECTORS = [
@@ -37,6 +27,7 @@ VECTORS = [
 @pytest.mark.parametrize(("hexdata", "expected"), VECTORS)
 def test_crc8_vectors(hexdata: str, expected: int) -> None:
     assert crc8_sae_j1850(bytes.fromhex(hexdata)) == expected
+    assert crc8_by_hand(bytes.fromhex(hexdata)) == expected  # the tests' reference
 
 
 def test_crc8_check_string() -> None:
@@ -50,7 +41,7 @@ def test_crc8_empty_is_init_xor_out() -> None:
 @settings(deadline=None)  # shared 2-core CI machine: no per-example deadline
 @given(st.binary(max_size=64))
 def test_crc8_matches_references(data: bytes) -> None:
-    assert crc8_sae_j1850(data) == bitwise_j1850(data) == crccheck.crc.Crc8SaeJ1850.calc(data)
+    assert crc8_sae_j1850(data) == crc8_by_hand(data) == crccheck.crc.Crc8SaeJ1850.calc(data)
 
 
 def test_e2e_crc_covers_data_id_then_payload_without_crc_byte() -> None:

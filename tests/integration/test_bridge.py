@@ -20,6 +20,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from tests.crc8 import stop_crc_ok
 from vcs_edge.cli import main
 from vcs_edge.config import RobotConfig, load_config
 from vcs_edge.daemon import Daemon, IoWorker, receive_filters
@@ -40,24 +41,6 @@ def _config(tmp_path: Path) -> RobotConfig:
         state=replace(base.state, dir=tmp_path / "state"),
         events=replace(base.events, dir=tmp_path / "events"),
     )
-
-
-def _crc8_sae_j1850(data: bytes) -> int:
-    """docs/protocol.md: poly 0x1D, init 0xFF, final XOR 0xFF, not reflected (by hand)."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
-def _stop_crc_ok(data: bytes) -> bool:
-    return data[0] == _crc8_sae_j1850(bytes([0x01, 0x5C]) + data[1:])
-
-
-def test_crc_by_hand_matches_the_check_value() -> None:
-    assert _crc8_sae_j1850(b"123456789") == 0x4B
 
 
 class LockStep:
@@ -123,7 +106,7 @@ def test_bridge_against_the_daemon_stops_the_arm_after_contact(tmp_path: Path) -
         assert sim.result.stop_t == pytest.approx(result.stop_frame_t)
         assert sim.result.detection_time == pytest.approx(result.detection_time_s)
         assert sim.state in (MotionState.DRIVES_OFF, MotionState.BRAKED)
-        assert result.stop_data is not None and _stop_crc_ok(result.stop_data)
+        assert result.stop_data is not None and stop_crc_ok(result.stop_data)
         assert result.frames_sent == 4 * result.cycles and result.armed
         assert result.stops_rejected == 0 and result.send_errors == 0
         assert result.as_json()["detection_time_s"] == pytest.approx(result.detection_time_s)

@@ -15,19 +15,11 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from tests.crc8 import stop_crc_ok
 from vcs_edge.cli import main
 from vcs_edge.eventfile import read_meta
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _crc8_sae_j1850(data: bytes) -> int:
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def _demo(argv: list[str]) -> tuple[int, list[dict]]:
@@ -81,7 +73,7 @@ def test_demo_stop_frame_bytes_are_valid(demo_run) -> None:
     stop = next(e for e in lines if e["event"] == "stop")
     data = bytes.fromhex(stop["data"])
     assert stop["frame_id"] == 0x080 and len(data) == 5
-    assert data[0] == _crc8_sae_j1850(bytes([0x01, 0x5C]) + data[1:])  # data ID 0x5C01
+    assert stop_crc_ok(data)  # data ID 0x5C01
     assert data[1] & 0x0F == stop["counter"] and data[1] >> 4 == 0  # first copy
     mask = data[2] | data[3] << 8
     assert [j + 1 for j in range(16) if mask >> j & 1] == stop["joints"] == lines[-1]["joints"]

@@ -76,38 +76,51 @@ _STATE_COLOURS = (
     (".*(IDLE|STARTING)$", "blue"),
 )
 
-PANELS: tuple[PanelSpec, ...] = (
-    PanelSpec(
+
+def _monitored(
+    title: str,
+    query: str,
+    description: str,
+    *,
+    legend: str = "{{robot}}",
+    value_texts: tuple[tuple[str, str, str], ...] = (),
+    name_colours: tuple[tuple[str, str], ...] = (),
+) -> PanelSpec:
+    """A stat of the first row, "Is every robot monitored?": one query, one value per robot."""
+    return PanelSpec(
         "Is every robot monitored?",
-        "Monitor up",
-        (f'up{{job="vcs-edge", {ROBOT}}}',),
-        ("{{robot}}",),
+        title,
+        (query,),
+        (legend,),
         "none",
+        description,
+        kind="stat",
+        value_texts=value_texts,
+        name_colours=name_colours,
+    )
+
+
+PANELS: tuple[PanelSpec, ...] = (
+    _monitored(
+        "Monitor up",
+        f'up{{job="vcs-edge", {ROBOT}}}',
         "Prometheus's scrape of each daemon's exporter: DOWN means the robot is not monitored "
         "(daemon stopped, PC down, network). Alert: VcsEdgeMonitorDown.",
-        kind="stat",
         value_texts=(("1", "UP", "green"), ("0", "DOWN", "red")),
     ),
-    PanelSpec(
-        "Is every robot monitored?",
+    _monitored(
         "Armed",
-        (f"vcs_edge_armed{{{ROBOT}}}",),
-        ("{{robot}}",),
-        "none",
+        f"vcs_edge_armed{{{ROBOT}}}",
         "The controller's Armed signal (drives on). Unarmed, the detector is not fed. Alert: "
         "VcsEdgeNotArmedWhileWorking.",
-        kind="stat",
         value_texts=(("1", "armed", "green"), ("0", "not armed", "blue")),
     ),
-    PanelSpec(
-        "Is every robot monitored?",
+    _monitored(
         "Daemon state",
-        (f"vcs_edge_daemon_state{{{ROBOT}}} == 1",),
-        ("{{robot}} {{state}}",),
-        "none",
+        f"vcs_edge_daemon_state{{{ROBOT}}} == 1",
         "The daemon's state (docs/daemon.md, States). FAULT and COLLISION latch until a person "
         "resets. Alert: VcsEdgeFault.",
-        kind="stat",
+        legend="{{robot}} {{state}}",
         name_colours=_STATE_COLOURS,
     ),
     PanelSpec(
