@@ -36,6 +36,18 @@ def cia402_spec(
     )
 
 
+DBC_HEAD = 'VERSION ""\nNS_ :\nBS_:\nBU_: RC VCS\n'
+"""The lines before the messages of a small test DBC (nodes RC, the controller, and VCS)."""
+
+
+SHIPPED_MESSAGES = [
+    pytest.param(m, id=f"{path.stem}:{m.name}")
+    for path in (DEFAULT_DBC, CIA402_DBC)
+    for m in load_database(path).messages
+]
+"""Every message of both shipped DBCs, one test parameter each."""
+
+
 def dbc_from_text(text: str) -> Database:
     """A DBC variant for a test (e.g. the default DBC with one line changed)."""
     db = cantools.database.load_string(text, database_format="dbc")

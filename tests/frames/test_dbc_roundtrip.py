@@ -12,13 +12,7 @@ from hypothesis import strategies as st
 from vcs_edge.frames import Codec, Pairer, default_spec, load_database
 from vcs_edge.frames.spec import DEFAULT_MAX_JOINTS
 
-from .conftest import CIA402_DBC, CIA_RATED_A, DEFAULT_DBC, cia402_spec
-
-MESSAGES = [
-    pytest.param(m, id=f"{path.stem}:{m.name}")
-    for path in (DEFAULT_DBC, CIA402_DBC)
-    for m in load_database(path).messages
-]
+from .conftest import CIA402_DBC, CIA_RATED_A, DEFAULT_DBC, SHIPPED_MESSAGES, cia402_spec
 
 
 def physical_values(message: Message) -> st.SearchStrategy[dict[str, float]]:
@@ -38,7 +32,7 @@ def physical_values(message: Message) -> st.SearchStrategy[dict[str, float]]:
     return st.fixed_dictionaries(fields)
 
 
-@pytest.mark.parametrize("message", MESSAGES)
+@pytest.mark.parametrize("message", SHIPPED_MESSAGES)
 @settings(max_examples=60, deadline=None)
 @given(data=st.data())
 def test_round_trip_within_scale(message: Message, data: st.DataObject) -> None:

@@ -28,7 +28,7 @@ from vcs_edge.frames import (
     load_database,
 )
 
-from .conftest import DEFAULT_DBC, dbc_from_text
+from .conftest import DBC_HEAD, DEFAULT_DBC, dbc_from_text
 
 PERIOD = 0.001
 SPACING = 50e-6  # frames of one cycle 50 us apart
@@ -632,11 +632,7 @@ def test_max_jump_widens_what_is_taken_at_once() -> None:
     assert legacy.stats().late > 0 and legacy.stats().counter_jumps == 0
 
 
-ONE_FRAME_DBC = """VERSION ""
-NS_ :
-BS_:
-BU_: RC VCS
-BO_ 512 Combined: 8 RC
+ONE_FRAME_DBC = DBC_HEAD + """BO_ 512 Combined: 8 RC
  SG_ I_J1 : 0|14@1- (0.005,0) [-40.955|40.955] "A" VCS
  SG_ Iff_J1 : 14|14@1- (0.005,0) [-40.955|40.955] "A" VCS
  SG_ CycleCounter : 56|6@1+ (1,0) [0|63] "" VCS

@@ -34,20 +34,21 @@ from vcs_edge.frames import (
 from vcs_edge.frames.codec import FramePart, precompiled_unpacker
 from vcs_edge.frames.protocol import E2EFrame
 
-from .conftest import CIA402_DBC, DEFAULT_DBC, cia402_spec, dbc_from_text
-
-MESSAGES = [
-    pytest.param(m, id=f"{path.stem}:{m.name}")
-    for path in (DEFAULT_DBC, CIA402_DBC)
-    for m in load_database(path).messages
-]
+from .conftest import (
+    CIA402_DBC,
+    DBC_HEAD,
+    DEFAULT_DBC,
+    SHIPPED_MESSAGES,
+    cia402_spec,
+    dbc_from_text,
+)
 
 
 def _little_endian_ints(message: Message) -> list[str]:
     return [s.name for s in message.signals if s.byte_order == "little_endian" and not s.is_float]
 
 
-@pytest.mark.parametrize("message", MESSAGES)
+@pytest.mark.parametrize("message", SHIPPED_MESSAGES)
 @settings(max_examples=30, deadline=None)
 @given(data=st.data())
 def test_unpack_equals_cantools_for_every_message(message: Message, data: st.DataObject) -> None:
@@ -77,7 +78,7 @@ def _raw_values(message: Message) -> st.SearchStrategy[dict[str, int]]:
     return st.fixed_dictionaries(fields)
 
 
-@pytest.mark.parametrize("message", MESSAGES)
+@pytest.mark.parametrize("message", SHIPPED_MESSAGES)
 @settings(max_examples=20, deadline=None)
 @given(data=st.data())
 def test_round_trip_cantools_encode_then_unpack(message: Message, data: st.DataObject) -> None:
@@ -151,11 +152,7 @@ def test_not_available_marker_rejected_the_same_way(db: Database) -> None:
 
 # --- the fallback: signals the precompiled unpack does not do ---------------------------
 
-FALLBACK_DBC = """VERSION ""
-NS_ :
-BS_:
-BU_: RC VCS
-
+FALLBACK_DBC = DBC_HEAD + """
 BO_ 256 BigEndian: 8 RC
  SG_ I_A : 7|16@0- (0.01,0) [-300|300] "A" VCS
  SG_ I_B : 23|12@0+ (0.01,-20) [-20|20] "A" VCS

@@ -118,8 +118,11 @@ def _params(args: argparse.Namespace) -> tuple[DetectorParams, Any]:
     return params, config
 
 
+# By hand, not rich or tqdm (issue 12 weighed both): replay is a core command and neither is a
+# core dependency (rich is the `top` extra), so a library would need this as its fallback anyway;
+# a streamed log has no known total, so a bar would show only this count; off a terminal: silent.
 class _Progress:
-    """A one-line progress bar on stderr, only on a terminal."""
+    """A one-line sample count on stderr, only on a terminal."""
 
     def __init__(self) -> None:
         self.enabled = sys.stderr.isatty()

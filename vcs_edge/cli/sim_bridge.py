@@ -24,6 +24,7 @@ import threading
 from typing import Any
 
 from vcs_edge.cli.exits import ExitCode
+from vcs_edge.cli.sim_args import add_run_flags, run_duration, run_overrides
 from vcs_edge.errors import BusFault, ConfigError
 
 
@@ -39,12 +40,7 @@ def add_subparser(subparsers: Any) -> None:
         ),
     )
     parser.add_argument("--config", required=True, metavar="ROBOT.yaml", help="robot config")
-    parser.add_argument("--scenario", required=True, help="simulator preset")
-    parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (0)")
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (1000)")
-    parser.add_argument(
-        "--duration", type=float, help="seconds of robot time (default: the preset's)"
-    )
+    add_run_flags(parser, scenario=None)
     pacing = parser.add_mutually_exclusive_group()
     pacing.add_argument(
         "--realtime",
@@ -54,14 +50,6 @@ def add_subparser(subparsers: Any) -> None:
         help="one control cycle per period of the wall clock (default)",
     )
     pacing.add_argument("--fast", dest="realtime", action="store_false", help="as fast as possible")
-    parser.add_argument(
-        "--no-collision", action="store_true", help="the preset without its obstacle"
-    )
-    parser.add_argument(
-        "--ignore-stop",
-        action="store_true",
-        help="record the stop frame's time but keep moving",
-    )
     parser.add_argument("--channel", help="override bus.channel")
     parser.add_argument("--interface", help="override bus.interface")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
@@ -89,21 +77,15 @@ def _bridge(args: argparse.Namespace, stopping: threading.Event) -> int:
     from vcs_edge.config import load_config, override_bus
     from vcs_edge.daemon.loop import bus_open_error
     from vcs_edge.sim.bridge import SimBridge, stop_filters
-    from vcs_edge.sim.scenarios import default_duration
     from vcs_edge.sim.simulation import Simulation
 
     if not args.rate > 0:
         raise ConfigError(f"--rate must be positive, got {args.rate}")
     config = override_bus(load_config(args.config), interface=args.interface, channel=args.channel)
-    duration = args.duration if args.duration is not None else default_duration(args.scenario)
-    if not duration > 0:
-        raise ConfigError(f"--duration must be positive, got {duration}")
-    overrides: dict[str, Any] = {}
-    if args.no_collision:
-        overrides["collision"] = False
-    if args.ignore_stop:
-        overrides["ignore_stop"] = True
-    sim = Simulation.from_scenario(args.scenario, seed=args.seed, rate_hz=args.rate, **overrides)
+    duration = run_duration(args)
+    sim = Simulation.from_scenario(
+        args.scenario, seed=args.seed, rate_hz=args.rate, **run_overrides(args)
+    )
     protocol = config.protocol_frames()
     codec = config.codec()
     kwargs = config.bus.bus_kwargs()

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from vcs_edge.cli.exits import ExitCode
+from vcs_edge.cli.sim_args import add_run_flags, run_duration, run_overrides
 from vcs_edge.errors import ConfigError
 from vcs_edge.fileio import atomic_path
 
@@ -30,11 +31,8 @@ def add_subparser(subparsers: Any) -> None:
             "The same seed and arguments give byte-identical output."
         ),
     )
-    parser.add_argument("--scenario", default="paper-left-right-eos", help="preset name")
+    add_run_flags(parser, scenario="paper-left-right-eos")
     parser.add_argument("--list-scenarios", action="store_true", help="list the presets and exit")
-    parser.add_argument("--duration", type=float, help="seconds of robot time (default: preset)")
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (1000)")
-    parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed (0)")
     parser.add_argument(
         "--out",
         help="output file, written whole or not at all ('-': standard output; needed on a "
@@ -59,14 +57,6 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--position", help="NR (near the base) or EOS (edge of the workspace)")
     parser.add_argument(
         "--payload-error", type=float, metavar="PCT", help="declared payload mass error, %%"
-    )
-    parser.add_argument(
-        "--no-collision", action="store_true", help="no obstacle nor force ramp: collision-free"
-    )
-    parser.add_argument(
-        "--ignore-stop",
-        action="store_true",
-        help="record stop requests but keep moving (so that every axis can detect)",
     )
     parser.add_argument(
         "--force-ramp",
@@ -113,10 +103,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "stop_category": args.stop_category,
     }
     values.update({k: v for k, v in flags.items() if v is not None})
-    if args.no_collision:
-        values["collision"] = False
-    if args.ignore_stop:
-        values["ignore_stop"] = True
+    values.update(run_overrides(args))
     if args.force_ramp is not None:
         values["force_ramp"] = True
         values["force_ramp_rate"] = args.force_ramp
@@ -160,7 +147,6 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
     from vcs_edge.sim.params import Pacing
-    from vcs_edge.sim.scenarios import default_duration
     from vcs_edge.sim.simulation import Simulation
 
     fmt = args.format
@@ -174,9 +160,7 @@ def run(args: argparse.Namespace) -> int:
         out_name = "-"
     if out_name == "-" and fmt in LOG_FORMATS:
         raise ConfigError(f"--format {fmt} needs --out FILE")
-    duration = args.duration if args.duration is not None else default_duration(args.scenario)
-    if not duration > 0:
-        raise ConfigError(f"--duration must be positive, got {duration}")
+    duration = run_duration(args)
     sim = Simulation.from_scenario(
         args.scenario,
         seed=args.seed,
