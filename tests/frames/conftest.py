@@ -6,7 +6,7 @@ from pathlib import Path
 
 import cantools
 import pytest
-from cantools.database.can import Database
+from cantools.database.can import Database, Signal
 
 from vcs_edge.frames import Codec, CodecSpec, Protocol, SignalRef, default_spec, load_database
 
@@ -46,6 +46,13 @@ SHIPPED_MESSAGES = [
     for m in load_database(path).messages
 ]
 """Every message of both shipped DBCs, one test parameter each."""
+
+
+def raw_range(signal: Signal) -> tuple[int, int]:
+    """The raw integers a signal's bits hold (two's complement when signed)."""
+    if signal.is_signed:
+        return -(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1
+    return 0, (1 << signal.length) - 1
 
 
 def dbc_from_text(text: str) -> Database:

@@ -12,22 +12,15 @@ from hypothesis import strategies as st
 from vcs_edge.frames import Codec, Pairer, default_spec, load_database
 from vcs_edge.frames.spec import DEFAULT_MAX_JOINTS
 
-from .conftest import CIA402_DBC, CIA_RATED_A, DEFAULT_DBC, SHIPPED_MESSAGES, cia402_spec
+from .conftest import CIA402_DBC, CIA_RATED_A, DEFAULT_DBC, SHIPPED_MESSAGES, cia402_spec, raw_range
 
 
 def physical_values(message: Message) -> st.SearchStrategy[dict[str, float]]:
     fields = {}
     for s in message.signals:
-        lo = (
-            s.minimum
-            if s.minimum is not None
-            else s.offset + s.scale * (-(1 << (s.length - 1)) if s.is_signed else 0)
-        )
-        hi = (
-            s.maximum
-            if s.maximum is not None
-            else s.offset + s.scale * ((1 << (s.length - (1 if s.is_signed else 0))) - 1)
-        )
+        raw_lo, raw_hi = raw_range(s)
+        lo = s.minimum if s.minimum is not None else s.offset + s.scale * raw_lo
+        hi = s.maximum if s.maximum is not None else s.offset + s.scale * raw_hi
         fields[s.name] = st.floats(min_value=lo, max_value=hi, allow_nan=False)
     return st.fixed_dictionaries(fields)
 

@@ -41,6 +41,7 @@ from .conftest import (
     SHIPPED_MESSAGES,
     cia402_spec,
     dbc_from_text,
+    raw_range,
 )
 
 
@@ -64,18 +65,7 @@ def test_unpack_equals_cantools_for_every_message(message: Message, data: st.Dat
 
 
 def _raw_values(message: Message) -> st.SearchStrategy[dict[str, int]]:
-    fields = {}
-    for s in message.signals:
-        lo, hi = (
-            (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1)
-            if s.is_signed
-            else (
-                0,
-                (1 << s.length) - 1,
-            )
-        )
-        fields[s.name] = st.integers(lo, hi)
-    return st.fixed_dictionaries(fields)
+    return st.fixed_dictionaries({s.name: st.integers(*raw_range(s)) for s in message.signals})
 
 
 @pytest.mark.parametrize("message", SHIPPED_MESSAGES)

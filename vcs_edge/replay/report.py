@@ -157,7 +157,6 @@ class Watch:
         frames: int | None = None,
         rejected_frames: int = 0,
         unarmed_samples: int = 0,
-        what: str = "sample",
     ) -> list[Finding]:
         """``marker_source``: where cycle-start markers come from (``None``: nowhere, and
         ``missing_marker`` says why); ``frames``: CAN-log replay only."""
@@ -190,7 +189,7 @@ class Watch:
         if samples and rejected_samples > samples / 2:
             add(
                 ReplayWarning.MOST_REJECTED,
-                f"{rejected_samples} of {samples} {what}s rejected (missing, non-finite or "
+                f"{rejected_samples} of {samples} samples rejected (missing, non-finite or "
                 "out-of-range values): most of the run was not tested",
             )
         last_t = self.last_t
