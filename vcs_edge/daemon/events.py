@@ -220,9 +220,9 @@ class EventRecorder:
         }
         arrays["t"] = np.array([r[0] for r in rows], dtype=float)
         arrays["collision"] = np.array([r[2] for r in rows], dtype=bool).reshape(shape)
-        arrays["motion"] = np.array([[m.value for m in r[3]] for r in rows], dtype=np.int8).reshape(
-            shape
-        )
+        arrays["motion"] = np.array(
+            [[m.value for m in r[3]] for r in rows], dtype=np.int8
+        ).reshape(shape)
         arrays["sensitivity"] = np.array([r[4].value for r in rows], dtype=np.int8)
         arrays["daemon_state"] = np.array([r[5] for r in rows], dtype=np.int8)
 
