@@ -6,7 +6,7 @@ from pathlib import Path
 
 import cantools
 import pytest
-from cantools.database.can import Database
+from cantools.database.can import Database, Signal
 
 from vcs_edge.frames import Codec, CodecSpec, Protocol, SignalRef, default_spec, load_database
 
@@ -36,6 +36,25 @@ def cia402_spec(
     )
 
 
+DBC_HEAD = 'VERSION ""\nNS_ :\nBS_:\nBU_: RC VCS\n'
+"""The lines before the messages of a small test DBC (nodes RC, the controller, and VCS)."""
+
+
+SHIPPED_MESSAGES = [
+    pytest.param(m, id=f"{path.stem}:{m.name}")
+    for path in (DEFAULT_DBC, CIA402_DBC)
+    for m in load_database(path).messages
+]
+"""Every message of both shipped DBCs, one test parameter each."""
+
+
+def raw_range(signal: Signal) -> tuple[int, int]:
+    """The raw integers a signal's bits hold (two's complement when signed)."""
+    if signal.is_signed:
+        return -(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1
+    return 0, (1 << signal.length) - 1
+
+
 def dbc_from_text(text: str) -> Database:
     """A DBC variant for a test (e.g. the default DBC with one line changed)."""
     db = cantools.database.load_string(text, database_format="dbc")
@@ -61,3 +80,11 @@ def codec6(db: Database) -> Codec:
 @pytest.fixture(scope="session")
 def protocol(db: Database) -> Protocol:
     return Protocol(db)
+
+
+def passes(filters: list[dict[str, int | bool]], fid: int, ext: bool) -> bool:
+    """python-can's rule (BusABC._matches_filters), written out for the test."""
+    return any(
+        f["extended"] is ext and (int(f["can_id"]) ^ fid) & int(f["can_mask"]) == 0
+        for f in filters
+    )

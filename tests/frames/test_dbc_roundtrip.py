@@ -12,33 +12,20 @@ from hypothesis import strategies as st
 from vcs_edge.frames import Codec, Pairer, default_spec, load_database
 from vcs_edge.frames.spec import DEFAULT_MAX_JOINTS
 
-from .conftest import CIA402_DBC, CIA_RATED_A, DEFAULT_DBC, cia402_spec
-
-MESSAGES = [
-    pytest.param(m, id=f"{path.stem}:{m.name}")
-    for path in (DEFAULT_DBC, CIA402_DBC)
-    for m in load_database(path).messages
-]
+from .conftest import CIA402_DBC, CIA_RATED_A, DEFAULT_DBC, SHIPPED_MESSAGES, cia402_spec, raw_range
 
 
 def physical_values(message: Message) -> st.SearchStrategy[dict[str, float]]:
     fields = {}
     for s in message.signals:
-        lo = (
-            s.minimum
-            if s.minimum is not None
-            else s.offset + s.scale * (-(1 << (s.length - 1)) if s.is_signed else 0)
-        )
-        hi = (
-            s.maximum
-            if s.maximum is not None
-            else s.offset + s.scale * ((1 << (s.length - (1 if s.is_signed else 0))) - 1)
-        )
+        raw_lo, raw_hi = raw_range(s)
+        lo = s.minimum if s.minimum is not None else s.offset + s.scale * raw_lo
+        hi = s.maximum if s.maximum is not None else s.offset + s.scale * raw_hi
         fields[s.name] = st.floats(min_value=lo, max_value=hi, allow_nan=False)
     return st.fixed_dictionaries(fields)
 
 
-@pytest.mark.parametrize("message", MESSAGES)
+@pytest.mark.parametrize("message", SHIPPED_MESSAGES)
 @settings(max_examples=60, deadline=None)
 @given(data=st.data())
 def test_round_trip_within_scale(message: Message, data: st.DataObject) -> None:

@@ -3,8 +3,7 @@
 Layouts come from the DBC (message names in :class:`ProtocolNames`); this module adds meaning
 (enums), the E2E CRC and alive counter (:mod:`vcs_edge.frames.e2e`) and the command validator.
 The ``SensitivityState`` signal carries the detector's own
-:class:`vcs_edge.detector.SensitivityState` (its values are the wire values); it is re-exported
-here and from :mod:`vcs_edge.frames` under the same name.
+:class:`vcs_edge.detector.SensitivityState` (its values are the wire values).
 
 Decisions (see docs/protocol.md):
 
@@ -30,13 +29,11 @@ from typing import TypeVar
 
 import can
 import cantools
-from can.typechecking import CanFilter
 from cantools.database.can import Database, Message
 
-from vcs_edge.detector import SensitivityState as SensitivityState  # re-exported (old home)
+from vcs_edge.detector import SensitivityState
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames._dbc import near_matches, raw_bounds
-from vcs_edge.frames.codec import can_filters_for
 from vcs_edge.frames.e2e import (
     COUNTER_MODULUS,
     CRC_SIGNAL,
@@ -71,7 +68,7 @@ class StopReason(IntEnum):
     FAULT_INPUT_LOSS = 2  # current frames missing or too many incomplete cycles
     FAULT_BUS = 3  # bus-off, error passive, send failure
     FAULT_INTERNAL = 4  # detector or daemon error
-    FAULT_OVERRUN = 5  # processing fell behind the control cycle
+    # 5 is free: it was FAULT_OVERRUN, never sent; a new reason takes 7, not 5
     FAULT_FOREIGN_TX = 6  # conflicting current frames: a second transmitter on our IDs
 
 
@@ -383,11 +380,6 @@ class Protocol:
         self.max_profiles = 1 << self.status.message.get_signal_by_name("ActiveProfile").length
         self.max_repeats = 1 << self.stop.message.get_signal_by_name("RepeatIndex").length
 
-    @property
-    def can_filters(self) -> list[CanFilter]:
-        """Receive filter for the daemon: the command frame."""
-        return can_filters_for([(self.command.frame_id, self.command.is_extended)])
-
     # --- stop ----------------------------------------------------------------------------
 
     def encode_stop(self, stop: StopFrame) -> can.Message:
@@ -401,18 +393,6 @@ class Protocol:
                 "Reason": int(StopReason(stop.reason)),
             }
         )
-
-    def stop_burst(
-        self, joint_mask: int, reason: StopReason, counter: int, repeats: int
-    ) -> list[can.Message]:
-        """The ``repeats`` copies of one stop event (same counter, RepeatIndex 0..repeats-1).
-        When and how far apart to send them is the daemon's business."""
-        if not 1 <= repeats <= self.max_repeats:
-            raise ValueError(f"repeats must be 1..{self.max_repeats}, got {repeats}")
-        return [
-            self.encode_stop(StopFrame(joint_mask, reason, counter, repeat))
-            for repeat in range(repeats)
-        ]
 
     def decode_stop(self, msg: can.Message) -> StopFrame:
         raw = self.stop.decode(msg)
@@ -527,15 +507,6 @@ class Protocol:
         assert freshness % COUNTER_MODULUS == command.counter % COUNTER_MODULUS
         values[MAC_SIGNAL] = auth.mac_value(msg.data, freshness)
         return self.command.encode(values)
-
-    def decode_command(self, msg: can.Message) -> Command:
-        """ID, DLC and CRC checked command (no counter rule: see :class:`CommandValidator`)."""
-        raw = self.command.decode(msg, check_ranges=False)  # a bad code is UNKNOWN_COMMAND
-        return Command(
-            code=_enum(CommandCode, raw["Command"], msg, "Command", RejectReason.UNKNOWN_COMMAND),
-            argument=raw["Argument"],
-            counter=raw[COUNTER_SIGNAL],
-        )
 
 
 def _mac_field(frame: E2EFrame) -> tuple[int, int] | None:
