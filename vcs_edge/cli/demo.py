@@ -157,14 +157,14 @@ def run_demo(
     the run; ``pace``: X times real time; ``on_sample``: the daemon's
     :attr:`~vcs_edge.daemon.Daemon.on_sample`."""
     from vcs_edge.config import EVENT_WINDOW_MAX_S, load_config
-    from vcs_edge.daemon import iter_events
     from vcs_edge.daemon.lockstep import LockStep, private_channel
+    from vcs_edge.detector import SensitivityState
+    from vcs_edge.eventfile import iter_events
     from vcs_edge.frames import (
         Command,
         CommandCode,
         CommandResult,
         FrameRejected,
-        SensitivityState,
     )
     from vcs_edge.sim.bridge import SimBridge
     from vcs_edge.sim.scenarios import default_duration

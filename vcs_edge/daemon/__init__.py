@@ -17,7 +17,6 @@ from vcs_edge.daemon.loop import DaemonLoop, open_bus, receive_filters
 from vcs_edge.daemon.states import Action, Input, Transition, transition
 from vcs_edge.daemon.store import StateStore
 from vcs_edge.daemon.systemd import Notifier
-from vcs_edge.eventfile import iter_events, read_event, read_meta  # kept for cli/demo.py
 
 __all__ = [
     "Action",
@@ -29,11 +28,8 @@ __all__ = [
     "Notifier",
     "StateStore",
     "Transition",
-    "iter_events",
     "joint_mask",
     "open_bus",
-    "read_event",
-    "read_meta",
     "receive_filters",
     "transition",
 ]

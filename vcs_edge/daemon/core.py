@@ -42,14 +42,12 @@ from vcs_edge.daemon.reset_guard import ResetGuard
 from vcs_edge.daemon.states import LATCHED, SAMPLE_STATE, SUPERVISED, Action, Input, transition
 from vcs_edge.daemon.stop_sender import StopSender
 from vcs_edge.daemon.supervisor import RateLimitedLog
-from vcs_edge.detector import Decision, Detector
-from vcs_edge.detector import SensitivityState as DetSensitivity
+from vcs_edge.detector import Decision, Detector, SensitivityState
 from vcs_edge.frames import (
     CommandCode,
     CommandResult,
     DaemonState,
     FrameRejected,
-    SensitivityState,
     Status,
     StatusCounters,
     StopReason,
@@ -63,7 +61,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("vcs_edge.daemon")
 
 POLL_MAX_S = 0.05  # poll() runs at least this often (the loop's receive timeout)
-_LEARNING = (DetSensitivity.INIT, DetSensitivity.LEARNING)
+_LEARNING = (SensitivityState.INIT, SensitivityState.LEARNING)
 
 
 def joint_mask(decision: Decision) -> int:
@@ -579,7 +577,7 @@ class Daemon:
         det = self.detector
         return Status(
             state=self.state,
-            sensitivity=SensitivityState[det.sensitivity.name],
+            sensitivity=det.sensitivity,
             armed=self._armed,
             profile=self.profiles.active,
             bias_generation=det.bias_generation,

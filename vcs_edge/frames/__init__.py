@@ -12,7 +12,6 @@ Layouts are never written by hand here: they come from the DBC (``configs/vcs_ed
 
 # The detector's enum (its home); kept here only until daemon/core.py and cli/demo.py import it
 # from vcs_edge.detector.
-from vcs_edge.detector import SensitivityState
 from vcs_edge.frames.busload import bus_load, frame_bits
 from vcs_edge.frames.codec import Codec, CycleLayout, FramePart, Slot, can_filters_for
 from vcs_edge.frames.e2e import crc8_sae_j1850, e2e_crc
@@ -51,7 +50,6 @@ __all__ = [
     "ProtocolNames",
     "RejectReason",
     "Sample",
-    "SensitivityState",
     "SignalRef",
     "Slot",
     "Status",
