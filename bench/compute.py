@@ -24,7 +24,7 @@ Figures and their baselines:
   start). CSV baseline: ``numpy.loadtxt`` reading the same file alone. candump baseline:
   python-can's ``can.LogReader`` iterating the same file alone (no decoding). The candump log is
   encoded with the project's codec (``Codec.encode_cycle``, ``configs/ns12.yaml``) from the
-  synthetic generator (``tests/synthetic.py``), 4 frames per cycle.
+  synthetic generator (``vcs_edge/sim/synthetic.py``), 4 frames per cycle.
 * **Stop latency on the virtual bus** (``bench.daemon_latency.daemon_latency``): from ``recv``
   returning the tripping frame to ``send`` of the first stop frame returning, p50/p99/max.
   Baseline: a bare python-can echo measured the same way (``echo_latency``).
@@ -409,7 +409,7 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
 
 
 def _synthetic(duration_s: float, seed: int) -> Any:
-    from tests.synthetic import make_run
+    from vcs_edge.sim.synthetic import make_run
 
     return make_run(rate_hz=ROBOT_RATE_HZ, duration_s=duration_s, n_joints=6, seed=seed)
 

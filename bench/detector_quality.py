@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from tests.synthetic import SyntheticRun, make_run
 from vcs_edge.detector import Detector, DetectorParams, preset
+from vcs_edge.sim.synthetic import SyntheticRun, make_run
 
 WINDOW_S = 0.5
 WARMUP_S = 0.5

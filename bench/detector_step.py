@@ -22,8 +22,8 @@ import sys
 import tempfile
 import time
 
-from tests.synthetic import make_run
 from vcs_edge.detector import Detector
+from vcs_edge.sim.synthetic import make_run
 
 
 def _rows(n_joints: int, duration_s: float) -> list[tuple[float, list[float], list[float]]]:

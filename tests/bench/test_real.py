@@ -14,9 +14,9 @@ import pytest
 from bench import real
 from bench.baselines import constant
 from bench.real import Labels, score
-from tests.synthetic import make_run
 from vcs_edge.cli import main as cli_main
 from vcs_edge.detector import DEFAULT, Detector
+from vcs_edge.sim.synthetic import make_run
 
 # -- score.py's rule ------------------------------------------------------------------------------
 

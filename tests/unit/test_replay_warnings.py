@@ -10,9 +10,9 @@ from pathlib import Path
 import can
 import pytest
 
-from tests.synthetic import make_run
 from vcs_edge.cli import main
 from vcs_edge.config import load_config
+from vcs_edge.sim.synthetic import make_run
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "configs"

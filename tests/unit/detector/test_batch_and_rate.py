@@ -8,9 +8,9 @@ import functools
 import numpy as np
 import pytest
 
-from tests.synthetic import make_run
 from tests.unit.detector.helpers import trip_events
 from vcs_edge.detector import BatchResult, Detector, DetectorParams, Sample
+from vcs_edge.sim.synthetic import make_run
 
 
 def stream_input(seed: int):
