@@ -19,11 +19,11 @@ import argparse
 import json
 import statistics
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
 
+from bench.common import event_starts, fan_out
 from vcs_edge.detector import Detector, DetectorParams, preset
 from vcs_edge.sim.synthetic import SyntheticRun, make_run
 
@@ -41,17 +41,6 @@ def _run_detector(run: SyntheticRun, params: DetectorParams, adaptive: bool):
     return det.run_batch(run.t, run.measured, run.model, req, run.cycle_start)
 
 
-def _events(t: np.ndarray, trips: np.ndarray, rearm_s: float = 0.5) -> list[float]:
-    """Start times of trip events; a new event needs rearm_s without any trip."""
-    out: list[float] = []
-    last = -np.inf
-    for k in np.flatnonzero(trips):
-        if t[k] - last >= rearm_s:
-            out.append(float(t[k]))
-        last = t[k]
-    return out
-
-
 def _score(run: SyntheticRun, trips: np.ndarray, t_from: float) -> dict[str, Any]:
     return _score_times(run.t, run.collisions, trips, t_from)
 
@@ -67,7 +56,7 @@ def _score_times(t: np.ndarray, collisions: Any, trips: np.ndarray,
         in_window |= (t >= c.t0 - 0.05) & (t < c.t0 + c.hold_s + 1.0)
         hit = np.flatnonzero(trips & w)
         delays.append(float(t[hit[0]] - c.t0) if len(hit) else None)
-    fa = _events(t, trips & valid & ~in_window)
+    fa = event_starts(t, trips & valid & ~in_window)
     return {"false_alarms": len(fa), "fa_times": fa[:5], "delays": delays}
 
 
@@ -98,11 +87,7 @@ def evaluate(params: DetectorParams, rates: tuple[float, ...], seeds: int, peaks
         jobs += [("clean", rate, s, "", 0.0, params) for s in range(seeds)]
         jobs += [("collision", rate, 100 + s, ph, pk, params)
                  for s in range(seeds) for ph in PHASES for pk in peaks]
-    if workers <= 1:
-        results = [_job(job) for job in jobs]
-    else:
-        with ProcessPoolExecutor(workers) as pool:
-            results = list(pool.map(_job, jobs))
+    results = fan_out(_job, jobs, workers)
     report: dict[str, Any] = {}
     for rate in rates:
         clean = [r for r in results if r["rate"] == rate and r["kind"] == "clean"]

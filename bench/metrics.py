@@ -13,13 +13,14 @@ count as a detection; a trip after the warm-up and before it is a false alarm.
 
 from __future__ import annotations
 
-import math
 import statistics
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from bench.common import event_starts
 
 BoolArray = np.ndarray[Any, np.dtype[np.bool_]]
 FloatArray = np.ndarray[Any, np.dtype[np.floating[Any]]]
@@ -99,16 +100,10 @@ def detect(
 def false_alarm_events(
     t: FloatArray, trips_any: BoolArray, t_from: float, rearm_s: float = 0.5
 ) -> list[float]:
-    """Start times of trip events from ``t_from`` on; a new event needs ``rearm_s`` without any
-    trip (a persistent trip is one false alarm, as one stop of the cell)."""
-    out: list[float] = []
-    last = -math.inf
+    """Start times of trip events from ``t_from`` on (``EventMerger``: a persistent trip is one
+    false alarm, as one stop of the cell)."""
     t = np.asarray(t, dtype=float)
-    for k in np.flatnonzero(np.asarray(trips_any, dtype=bool) & (t >= t_from)):
-        if t[k] - last >= rearm_s:
-            out.append(float(t[k]))
-        last = float(t[k])
-    return out
+    return event_starts(t, np.asarray(trips_any, dtype=bool) & (t >= t_from), rearm_s)
 
 
 def peak_after(

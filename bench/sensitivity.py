@@ -26,19 +26,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import os
-import shlex
 import statistics
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from bench.common import command_line, fan_out, run_metadata, utc_now, write_json
 from vcs_edge.detector import Detector, DetectorParams
 
 MODES = ("basic", "adaptive")
@@ -330,21 +326,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         rates = rates[:1]
     jobs = [(c, s, args.rate, r, params) for r in rates for c in cases for s in seeds]
-    started = datetime.now(UTC)
-    wall0 = time.perf_counter()
-    if args.workers <= 1:
-        runs = [_job(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(min(args.workers, len(jobs))) as pool:
-            runs = list(pool.map(_job, jobs))
+    started, wall0 = utc_now(), time.perf_counter()
+    runs = fan_out(_job, jobs, args.workers)
     wall = time.perf_counter() - wall0
     n_joints = len(runs[0]["modes"]["basic"]["force_n"])
     result: dict[str, Any] = {
-        "command": "python -m bench.sensitivity "
-        + shlex.join(sys.argv[1:] if argv is None else argv),
-        "date_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "machine": {"cpus": os.cpu_count(), "load_avg_at_end": list(os.getloadavg())},
-        "wall_s": round(wall, 1),
+        **run_metadata(command_line("bench.sensitivity", argv), started, wall),
         "rate_hz": args.rate,
         "ramp_rates_n_per_s": rates,
         "ramp_max_n": runs[0]["ramp"]["max_n"],
@@ -361,8 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sensitivity: {len(runs)} runs in {wall:.0f} s (median force at first trip, N)")
     print(table(result))
     if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1) + "\n")
+        write_json(out, result)
         print(f"wrote {out}")
     if png is not None:
         for r in rates:

@@ -52,19 +52,20 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import shlex
 import sys
+import tempfile
 import time
 from collections import deque
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from bench.common import command_line, fan_out, run_metadata, trip_decision, utc_now, write_json
+from vcs_edge.daemon.store import StateStore
 from vcs_edge.detector import Detector, DetectorParams
+from vcs_edge.detector.events import EventMerger
 from vcs_edge.detector.motion import MOVING
 from vcs_edge.detector.values import DetectorState
 
@@ -155,9 +156,8 @@ class StopCounter:
     ``rearm_s``; it gathers the joints of every trip until ``rearm_s`` passes without one."""
 
     def __init__(self, rearm_s: float = REARM_S) -> None:
-        self.rearm_s = rearm_s
         self.stops: list[dict[str, Any]] = []
-        self._last_trip = -math.inf
+        self._merger = EventMerger(rearm_s)
 
     def update(self, t: float, collision: Sequence[bool]) -> bool:
         """One sample; True if a new stop starts at it. Call it only for samples with a trip
@@ -165,7 +165,7 @@ class StopCounter:
         if True not in collision:
             return False
         joints = [j + 1 for j, c in enumerate(collision) if c]
-        new = t - self._last_trip >= self.rearm_s
+        new = self._merger.feed(trip_decision(t, collision))
         if new:
             self.stops.append(
                 {"t": t, "first_joints": joints, "joints": joints, "last_trip_t": t, "trips": 1}
@@ -175,7 +175,6 @@ class StopCounter:
             stop["joints"] = sorted(set(stop["joints"]) | set(joints))
             stop["last_trip_t"] = t
             stop["trips"] += 1
-        self._last_trip = t
         return new
 
     @property
@@ -373,7 +372,7 @@ def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) 
                     wall0=wall0,
                     complete=False,
                 )
-                _write_json(partial, snapshot)
+                write_json(partial, snapshot, compact=True)
     for x in contexts.values():
         x.finish()
     result = _run_result(
@@ -389,7 +388,7 @@ def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) 
         complete=True,
     )
     if partial is not None:
-        _write_json(partial, result)
+        write_json(partial, result, compact=True)
     return result
 
 
@@ -634,10 +633,12 @@ def plan_restart(
 
 
 def store_round_trip(state: DetectorState) -> DetectorState:
-    """The daemon store's way to disk and back (``store.py``: ``as_dict`` in a JSON document,
-    ``json.dumps(indent=1, sort_keys=True)``, ``from_dict``)."""
-    doc = json.dumps({"format": 1, "state": state.as_dict()}, indent=1, sort_keys=True)
-    return DetectorState.from_dict(json.loads(doc)["state"])
+    """The daemon's way to disk and back: its ``StateStore`` saves the state as profile 0 and
+    loads it again, as at a shutdown and the next start (no bound on the bias: bench's own)."""
+    with tempfile.TemporaryDirectory(prefix="vcs-soak-") as tmp:
+        store = StateStore(Path(tmp), "bench.soak", len(state.joints), math.inf)
+        store.save(0, state, wall_time=0.0)
+        return store.load(1).states[0]
 
 
 RESTART_DETECTORS = ("restored", "basic", "relearned")
@@ -972,31 +973,14 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
     if args.only:
         wanted = set(args.only.split(","))
         specs = [s for s in specs if s.run_id in wanted]
-    started = datetime.now(UTC)
-    wall0 = time.perf_counter()
-    jobs = [(s, params) for s in specs]
-    if args.workers <= 1 or len(jobs) == 1:
-        runs = [_restart_job(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(min(args.workers, len(jobs))) as pool:
-            runs = list(pool.map(_restart_job, jobs))
-    wall = time.perf_counter() - wall0
+    started, wall0 = utc_now(), time.perf_counter()
+    runs = fan_out(_restart_job, [(s, params) for s in specs], args.workers)
     result: dict[str, Any] = {
-        "command": command,
-        "note": args.note,
-        "date_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "machine": {"cpus": os.cpu_count(), "load_avg_at_end": list(os.getloadavg())},
-        "wall_s": round(wall, 1),
-        "workers": args.workers,
-        "rate_hz": args.rate,
-        "rearm_s": REARM_S,
-        "request_cycle": REQUEST_CYCLE,
+        **_head(args, command, started, time.perf_counter() - wall0),
         "warm_s": specs[0].warm_s,
         "cold_s": specs[0].cold_s,
         "warm_start_s": specs[0].warm_start_s,
-        "arm": args.robot,
-        "detector_config": str(args.config),
-        "detector_params": params.as_dict(),
+        **_tail(args, params),
         "seeds": {s.run_id: {"a": s.seed, "b": s.seed_b, "model": s.model_seed} for s in specs},
         "table": restart_summary_table(runs),
         "runs": runs,
@@ -1015,7 +999,7 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
     out = args.out if args.out is not None or args.quick else named(RESTART_OUT, args.robot)
     plot_dir = args.plot_dir if args.plot_dir is not None or args.quick else IMG_RESTART.parent
     if out is not None:
-        _write_json(out, result)
+        write_json(out, result, compact=True)
         print(f"wrote {out}")
     if plot_dir is not None:
         img = named(IMG_RESTART, args.robot).name
@@ -1031,11 +1015,24 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
 # -- output ---------------------------------------------------------------------------------
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, separators=(",", ":")) + "\n")
-    tmp.replace(path)
+def _head(args: argparse.Namespace, command: str, started: Any, wall: float) -> dict[str, Any]:
+    """The result's first keys, the soak's and the restart's alike."""
+    return {
+        **run_metadata(command, started, wall),
+        "note": args.note,
+        "workers": args.workers,
+        "rate_hz": args.rate,
+        "rearm_s": REARM_S,
+        "request_cycle": REQUEST_CYCLE,
+    }
+
+
+def _tail(args: argparse.Namespace, params: DetectorParams) -> dict[str, Any]:
+    return {
+        "arm": args.robot,
+        "detector_config": str(args.config),
+        "detector_params": params.as_dict(),
+    }
 
 
 def _run_title(mode: str, spec: dict[str, Any]) -> str:
@@ -1215,7 +1212,7 @@ def main(argv: list[str] | None = None) -> int:
     args.robot = arm_spec(args.robot).name  # a one-line ConfigError for an unknown arm
     if args.robot != "ns12" and args.soak_result == OUT:
         args.soak_result = named(OUT, args.robot)
-    command = "python -m bench.soak " + shlex.join(sys.argv[1:] if argv is None else argv)
+    command = command_line("bench.soak", argv)
 
     if args.replot is not None:
         done = json.loads(args.replot.read_text())
@@ -1257,35 +1254,20 @@ def main(argv: list[str] | None = None) -> int:
         args.rate = specs[0].rate_hz
     else:
         jobs = [(s, params, str(partial / f"{s.run_id}.json") if partial else None) for s in specs]
-        started = datetime.now(UTC)
-        wall0 = time.perf_counter()
-        if args.workers <= 1:
-            runs = [_job(j) for j in jobs]
-        else:
-            with ProcessPoolExecutor(min(args.workers, len(jobs))) as pool:
-                runs = list(pool.map(_job, jobs))
+        started, wall0 = utc_now(), time.perf_counter()
+        runs = fan_out(_job, jobs, args.workers)
         wall = time.perf_counter() - wall0
 
     result: dict[str, Any] = {
-        "command": command,
-        "note": args.note,
-        "date_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "machine": {"cpus": os.cpu_count(), "load_avg_at_end": list(os.getloadavg())},
-        "wall_s": round(wall, 1),
-        "workers": args.workers,
-        "rate_hz": args.rate,
-        "rearm_s": REARM_S,
-        "request_cycle": REQUEST_CYCLE,
-        "arm": args.robot,
-        "detector_config": str(args.config),
-        "detector_params": params.as_dict(),
+        **_head(args, command, started, wall),
+        **_tail(args, params),
         "seeds": [s.seed for s in specs],
         "merged": merge(runs),
         "runs": runs,
     }
     print(_summary(result))
     if out is not None:
-        _write_json(out, result)
+        write_json(out, result, compact=True)
         print(f"wrote {out}")
     if plot_dir is not None:
         plot(result, plot_dir / img_bias, plot_dir / img_margin)

@@ -1,0 +1,128 @@
+"""What the benchmarks share: run metadata, the process-pool fan-out, JSON results and caches,
+and trips → events through the package's ``EventMerger`` (the rule replay and the daemon use)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from vcs_edge.detector.events import EventMerger
+from vcs_edge.detector.motion import MotionState
+from vcs_edge.detector.sensitivity import SensitivityState
+from vcs_edge.detector.values import Decision
+
+ROOT = Path(__file__).resolve().parent.parent
+Job = TypeVar("Job")
+Out = TypeVar("Out")
+
+# -- run metadata ----------------------------------------------------------------------------
+
+
+def command_line(module: str, argv: Sequence[str] | None) -> str:
+    """The command that produced a result, as a user would type it."""
+    return f"python -m {module} " + shlex.join(sys.argv[1:] if argv is None else argv)
+
+
+def git_commit(dirty: bool = False) -> str:
+    """The checkout's short commit ('' or '?' without git), '+dirty' with edits if asked."""
+    try:
+        rev = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+            capture_output=True, text=True, check=not dirty,
+        ).stdout.strip()
+        if dirty:
+            status = subprocess.run(
+                ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True, text=True, check=True,
+            ).stdout
+            rev += "+dirty" if status.strip() else ""
+    except (OSError, subprocess.CalledProcessError):
+        return "?" if dirty else ""
+    return rev
+
+
+def machine() -> str:
+    return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def run_metadata(command: str, started: datetime, wall_s: float) -> dict[str, Any]:
+    """The head of a simulation bench's result: what ran, when, where, how long."""
+    return {
+        "command": command,
+        "date_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "machine": {"cpus": os.cpu_count(), "load_avg_at_end": list(os.getloadavg())},
+        "wall_s": round(wall_s, 1),
+    }
+
+
+def utc_now() -> datetime:
+    return datetime.now(UTC)
+
+
+# -- fan-out and files -----------------------------------------------------------------------
+
+
+def fan_out(fn: Callable[[Job], Out], jobs: Sequence[Job], workers: int) -> list[Out]:
+    """``[fn(j) for j in jobs]``, over up to ``workers`` processes (results in job order, so
+    the same as serial: every job is seeded)."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [fn(j) for j in jobs]
+    with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
+        return list(pool.map(fn, jobs))
+
+
+def write_json(path: Path, data: Any, *, compact: bool = False) -> None:
+    """A result file, replaced atomically (a reader never sees half of it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(data, separators=(",", ":")) if compact else json.dumps(data, indent=1)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text + "\n")
+    tmp.replace(path)
+
+
+def cached_json(path: Path, compute: Callable[[], Any], cache: bool = True) -> Any:
+    """``compute()``, kept in ``path`` and read back from there next time."""
+    if cache and path.is_file():
+        return json.loads(path.read_text())
+    out = compute()
+    if cache:
+        write_json(path, out, compact=True)
+    return out
+
+
+# -- trips → events --------------------------------------------------------------------------
+
+
+def trip_decision(t: float, collision: Sequence[bool]) -> Decision:
+    """A Decision carrying only a trip vector (a baseline's), for ``EventMerger``; the
+    detector-only fields are placeholders."""
+    n = len(collision)
+    zeros = (0.0,) * n
+    return Decision(
+        t=t, collision=tuple(collision), residue=zeros, s_coll=zeros, s_ident=zeros,
+        m_err=zeros, coll_bias=zeros, motion=(MotionState.STEADY,) * n,
+        sensitivity=SensitivityState.IDLE, bias_generation=0, warming_up=False,
+    )
+
+
+def event_starts(
+    t: np.ndarray[Any, Any], trips_any: np.ndarray[Any, Any], rearm_s: float = 0.5
+) -> list[float]:
+    """Start times of the events of a trip series (``EventMerger``: a new event needs
+    ``rearm_s`` without any trip). Samples without a trip cannot open one, so only trips are fed."""
+    merger = EventMerger(rearm_s)
+    t = np.asarray(t, dtype=float)
+    return [
+        float(t[k]) for k in np.flatnonzero(trips_any) if merger.feed(trip_decision(t[k], (True,)))
+    ]
