@@ -42,13 +42,10 @@ import hashlib
 import json
 import math
 import os
-import platform
-import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -56,7 +53,8 @@ from typing import Any
 import numpy as np
 
 from bench import metrics
-from bench.baselines import constant, momentum
+from bench.baselines import momentum
+from bench.common import cached_json, fan_out, git_commit, machine
 from vcs_edge.detector import DEFAULT, BatchResult, Detector, DetectorParams
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -320,9 +318,12 @@ def run_detector(data: RunData, params: DetectorParams, adaptive: bool) -> Batch
     return det.run_batch(data.t, data.i, data.idm, req, data.cycle_start)
 
 
-def baseline_signals(spec: RunSpec, data: RunData, plan: Plan) -> dict[str, np.ndarray[Any, Any]]:
-    """|signal| (N, n) in A of each threshold baseline: 'constant' and 'momentum@K_O'."""
-    out = {"constant": np.abs(constant.filtered_residue(data.t, data.i, data.idm, plan.params))}
+def baseline_signals(
+    spec: RunSpec, data: RunData, plan: Plan, residue: np.ndarray[Any, Any]
+) -> dict[str, np.ndarray[Any, Any]]:
+    """|signal| (N, n) in A of each threshold baseline: 'constant' (on the detector's R,
+    ``residue``) and 'momentum@K_O'."""
+    out = {"constant": np.abs(residue)}
     cm = momentum.controller_model(spec.config())
     terms = momentum.observer_terms(
         momentum.MujocoDynamics(cm.model), data.q, data.qd, data.i * cm.k_torque, cm.friction
@@ -343,8 +344,10 @@ def evaluate_free(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
     t0 = time.perf_counter()
     data = simulate(spec, cache)
     out: dict[str, Any] = {"spec": asdict(spec), "key": spec.key(), "idm_check_a": data.idm_check_a}
+    residue = None
     for mode in ("basic", "adaptive"):
         res = run_detector(data, plan.params, mode == "adaptive")
+        residue = res.residue if residue is None else residue
         fa = metrics.false_alarm_events(
             data.t, np.asarray(res.collision.any(axis=1), dtype=bool), plan.warmup_s
         )
@@ -358,7 +361,7 @@ def evaluate_free(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
         }
     out["peaks"] = {
         name: metrics.peak_after(data.t, sig, plan.warmup_s).tolist()
-        for name, sig in baseline_signals(spec, data, plan).items()
+        for name, sig in baseline_signals(spec, data, plan, residue).items()
     }
     out["seconds"] = float(data.t[-1] - plan.warmup_s)
     out["wall_s"] = time.perf_counter() - t0
@@ -390,15 +393,19 @@ def evaluate_collision(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
     k_end = min(len(data.t), k0 + round(plan.window_s * spec.rate_hz) + 2)
     out["t_seg"] = data.t[k0:k_end]
     out["force_seg"] = data.contact_force[k0:k_end]
+    residue = None
     for mode in ("basic", "adaptive"):
-        trips = run_detector(data, plan.params, mode == "adaptive").collision
-        out["methods"][mode] = score(data.t, trips, t_fc, k0, period, plan, data.contact_force)
+        res = run_detector(data, plan.params, mode == "adaptive")
+        residue = res.residue if residue is None else residue
+        out["methods"][mode] = score(
+            data.t, res.collision, t_fc, k0, period, plan, data.contact_force
+        )
     out["baselines"] = {
         name: {
             "pre_peak": metrics.peak_after(data.t, sig, plan.warmup_s, stop=k0),
             "seg": sig[k0:k_end],
         }
-        for name, sig in baseline_signals(spec, data, plan).items()
+        for name, sig in baseline_signals(spec, data, plan, residue).items()
     }
     out["wall_s"] = time.perf_counter() - t0
     return out
@@ -458,9 +465,13 @@ def closed_loop(
 ) -> dict[str, Any]:
     """Re-simulate with the stop requested at ``trip_sample``, as an online monitor would."""
     path = CACHE_DIR / f"{spec.key()}-stop{trip_sample}-{plan.after_stop_s}.json"
-    if cache and path.is_file():
-        loaded: dict[str, Any] = json.loads(path.read_text())
-        return loaded
+    out: dict[str, Any] = cached_json(
+        path, lambda: _closed_loop(spec, data, trip_sample, plan), cache
+    )
+    return out
+
+
+def _closed_loop(spec: RunSpec, data: RunData, trip_sample: int, plan: Plan) -> dict[str, Any]:
     from vcs_edge.sim import Simulation
 
     sim = Simulation(spec.config())
@@ -473,28 +484,15 @@ def closed_loop(
         if k == trip_sample:
             sim.request_stop("bench")
     res = sim.result
-    out = {
+    return {
         "detection_time_s": res.detection_time,
         "force_at_stop_N": res.force_at_stop,
         "peak_force_N": res.peak_force,
         "pre_stop_max_diff_a": worst,
     }
-    if cache:
-        CACHE_DIR.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(out))
-        os.replace(tmp, path)
-    return out
 
 
 # -- orchestration --------------------------------------------------------------------------------
-
-
-def _map(fn: Callable[[Any], Any], jobs: list[Any], workers: int) -> list[Any]:
-    if workers <= 1 or len(jobs) <= 1:
-        return [fn(j) for j in jobs]
-    with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
-        return list(pool.map(fn, jobs))
 
 
 def evaluate(plan: Plan, workers: int = 2, cache: bool = True) -> dict[str, Any]:
@@ -522,7 +520,7 @@ def evaluate(plan: Plan, workers: int = 2, cache: bool = True) -> dict[str, Any]
     jobs: list[tuple[Callable[[Any], Any], Any]] = [
         (evaluate_free, (s, plan, cache)) for s in free_specs
     ] + [(evaluate_collision, (spec, plan, cache)) for spec in unique.values()]
-    done = _map(_call, jobs, workers)
+    done = fan_out(_call, jobs, workers)
     free = done[: len(free_specs)]
     results = dict(zip(unique, done[len(free_specs) :], strict=True))
     coll = {ns: results[spec.key()] for ns, spec in specs.items()}
@@ -577,7 +575,7 @@ def evaluate(plan: Plan, workers: int = 2, cache: bool = True) -> dict[str, Any]
             }
         )
         cl_jobs = [(closed_loop_job, (unique[key], k, plan, cache)) for key, k in wanted]
-        reruns = dict(zip(wanted, _map(_call, cl_jobs, workers), strict=True))
+        reruns = dict(zip(wanted, fan_out(_call, cl_jobs, workers), strict=True))
         for key, run in results.items():
             for m in METHODS:
                 k = run["methods"][m]["trip_sample"]
@@ -720,23 +718,13 @@ def aggregate(
 
 
 def _meta(plan: Plan) -> dict[str, Any]:
-    try:
-        commit = subprocess.run(
-            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=False,
-        ).stdout.strip()
-    except OSError:
-        commit = ""
     p = asdict(plan)
     p["params"] = plan.params.as_dict()
     p["robots"] = [plan.robot(i) for i in range(len(plan.seeds))]
     return {
         "date_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}",
-        "commit": commit,
+        "machine": machine(),
+        "commit": git_commit(),
         "sim_digest": _sim_digest(),
         "plan": p,
         "units": "detection times in ms; thresholds in A (the observer's r as r/(gear·K_I))",

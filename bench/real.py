@@ -51,6 +51,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines.constant import filtered_residue
+from bench.common import trip_decision
 from vcs_edge.detector import (
     DEFAULT,
     BatchResult,
@@ -58,7 +59,6 @@ from vcs_edge.detector import (
     Detector,
     DetectorParams,
     MotionState,
-    SensitivityState,
 )
 from vcs_edge.detector.events import EventMerger
 from vcs_edge.errors import VcsEdgeError
@@ -261,26 +261,17 @@ def constant_threshold(t: np.ndarray[Any, Any], measured: np.ndarray[Any, Any],
 def constant_run(t: np.ndarray[Any, Any], measured: np.ndarray[Any, Any],
                  model: np.ndarray[Any, Any], threshold: np.ndarray[Any, Any],
                  params: DetectorParams = DEFAULT, rearm_s: float = REARM_S) -> Run:
-    """The constant threshold on a log; its trips become events through replay's EventMerger
-    (fed Decisions that carry the trip vector; the detector-only fields are placeholders)."""
+    """The constant threshold on a log; its trips become events through replay's EventMerger."""
     residue = filtered_residue(t, measured, model, params)
     abs_r = np.abs(residue)
     trips = metrics.threshold_trips(abs_r, threshold, t, params.warmup_s)
-    n = abs_r.shape[1]
     thr = tuple(float(v) for v in threshold)
-    zeros = (0.0,) * n
-    steady = (MotionState.STEADY,) * n
     merger = EventMerger(rearm_s)
     events: list[CollisionEvent] = []
-    for k in range(len(t)):
-        collision = tuple(bool(v) for v in trips[k])
-        res = tuple(float(v) for v in residue[k])
-        decision = Decision(
-            t=float(t[k]), collision=collision, residue=res, s_coll=thr, s_ident=thr,
-            m_err=zeros, coll_bias=zeros, motion=steady, sensitivity=SensitivityState.IDLE,
-            bias_generation=0, warming_up=bool(t[k] < params.warmup_s),
-        )
+    for k in np.flatnonzero(trips.any(axis=1)):  # a sample without a trip opens no event
+        decision = trip_decision(float(t[k]), [bool(v) for v in trips[k]])
         if merger.feed(decision):
+            res = tuple(float(v) for v in residue[k])
             events.append(CollisionEvent(t=decision.t, joints=decision.joints, residue=res,
                                          threshold=thr))
     return Run(events, np.asarray(t), abs_r, np.broadcast_to(threshold, abs_r.shape), trips)
