@@ -11,9 +11,10 @@ import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from vcs_edge.detector.events import EventMerger
 from vcs_edge.detector.motion import MotionState
 from vcs_edge.detector.sensitivity import SensitivityState
 from vcs_edge.detector.values import Decision
+
+if TYPE_CHECKING:
+    from vcs_edge.config import RobotConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 Job = TypeVar("Job")
@@ -68,6 +72,20 @@ def run_metadata(command: str, started: datetime, wall_s: float) -> dict[str, An
 
 def utc_now() -> datetime:
     return datetime.now(UTC)
+
+
+def virtual_config(tmp: Path, channel: str) -> RobotConfig:
+    """The daemon's robot (configs/ns12.yaml) on python-can's virtual bus ``channel``, its
+    state and event files under ``tmp``."""
+    from vcs_edge.config import load_config
+
+    config = load_config(ROOT / "configs" / "ns12.yaml")
+    return replace(
+        config,
+        bus=replace(config.bus, interface="virtual", channel=channel, bitrate=None),
+        state=replace(config.state, dir=tmp / "state"),
+        events=replace(config.events, dir=tmp / "events"),
+    )
 
 
 # -- fan-out and files -----------------------------------------------------------------------

@@ -24,7 +24,7 @@ Figures and their baselines:
   start). CSV baseline: ``numpy.loadtxt`` reading the same file alone. candump baseline:
   python-can's ``can.LogReader`` iterating the same file alone (no decoding). The candump log is
   encoded with the project's codec (``Codec.encode_cycle``, ``configs/ns12.yaml``) from the
-  synthetic generator (``vcs_edge/sim/synthetic.py``), 4 frames per cycle.
+  synthetic generator (``vcs_edge/synthetic.py``), 4 frames per cycle.
 * **Stop latency on the virtual bus** (``bench.daemon_latency.daemon_latency``): from ``recv``
   returning the tripping frame to ``send`` of the first stop frame returning, p50/p99/max.
   Baseline: a bare python-can echo measured the same way (``echo_latency``).
@@ -85,6 +85,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bench.common import git_commit
+from bench.detector_step import quiet_cli, step_rows, time_floor, time_step, write_csv
 from vcs_edge import _build
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -348,9 +350,9 @@ def table(report: Report) -> list[str]:
 def _pure_step_us(n_joints: int, duration_s: float, repeats: int) -> float:
     """The same step timing on the pure-Python build (a subprocess, VCS_EDGE_PURE_PYTHON=1)."""
     code = (
-        "import statistics; from bench.detector_step import _rows, _time_step; "
-        f"rows = _rows({n_joints}, {duration_s}); "
-        f"print(statistics.median(_time_step(rows, {n_joints}) for _ in range({repeats})))"
+        "import statistics; from bench.detector_step import step_rows, time_step; "
+        f"rows = step_rows({n_joints}, {duration_s}); "
+        f"print(statistics.median(time_step(rows, {n_joints}) for _ in range({repeats})))"
     )
     out = subprocess.run(
         [sys.executable, "-c", code],
@@ -364,12 +366,10 @@ def _pure_step_us(n_joints: int, duration_s: float, repeats: int) -> float:
 
 
 def section_detector(report: Report, duration_s: float, repeats: int) -> None:
-    from bench.detector_step import _rows, _time_floor, _time_step
-
     for nj in (6, 12):
-        rows = _rows(nj, duration_s)
-        step = statistics.median(_time_step(rows, nj) for _ in range(repeats))
-        floor = statistics.median(_time_floor(rows, nj) for _ in range(repeats))
+        rows = step_rows(nj, duration_s)
+        step = statistics.median(time_step(rows, nj) for _ in range(repeats))
+        floor = statistics.median(time_floor(rows, nj) for _ in range(repeats))
         if _build.IS_COMPILED:
             # Side by side in this run: the compiled build against its pure-Python source.
             pure = _pure_step_us(nj, duration_s, repeats)
@@ -409,31 +409,9 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
 
 
 def _synthetic(duration_s: float, seed: int) -> Any:
-    from vcs_edge.sim.synthetic import make_run
+    from vcs_edge.synthetic import make_run
 
     return make_run(rate_hz=ROBOT_RATE_HZ, duration_s=duration_s, n_joints=6, seed=seed)
-
-
-def write_csv(path: Path, duration_s: float) -> int:
-    """The tabular replay contract (t, i_k, idm_k, cycle_start) at 1 kHz × 6 joints."""
-    run = _synthetic(duration_s, seed=4)
-    with path.open("w") as f:
-        f.write(
-            "t,"
-            + ",".join(f"i_{k}" for k in range(1, 7))
-            + ","
-            + ",".join(f"idm_{k}" for k in range(1, 7))
-            + ",cycle_start\n"
-        )
-        for t, i, m, c in zip(run.t, run.measured, run.model, run.cycle_start, strict=True):
-            f.write(
-                f"{t:.6f},"
-                + ",".join(f"{v:.4f}" for v in i)
-                + ","
-                + ",".join(f"{v:.4f}" for v in m)
-                + f",{int(c)}\n"
-            )
-    return len(run.t)
 
 
 def write_candump(path: Path, duration_s: float) -> int:
@@ -478,22 +456,6 @@ def timed_side_by_side(fns: Sequence[Callable[[], object]], repeats: int) -> lis
     return out
 
 
-def _cli_replay(args: list[str]) -> Callable[[], object]:
-    from vcs_edge.cli import main
-
-    def run() -> None:
-        with open(os.devnull, "w") as devnull:
-            stdout, sys.stdout = sys.stdout, devnull
-            try:
-                code = main(args)
-            finally:
-                sys.stdout = stdout
-        if code != 0:
-            raise RuntimeError(f"vcs-edge {' '.join(args)} exited {code}")
-
-    return run
-
-
 def section_replay(report: Report, duration_s: float, repeats: int) -> None:
     import can
     import numpy as np
@@ -508,7 +470,7 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
             np.loadtxt(csv_path, delimiter=",", skiprows=1, usecols=cols, comments=None)
 
         replay, base = timed_side_by_side(
-            [_cli_replay(["replay", str(csv_path), "--json"]), numpy_read], repeats
+            [quiet_cli(["replay", str(csv_path), "--json"]), numpy_read], repeats
         )
         x = realtime_multiple(data_s, statistics.median(replay))
         bx = realtime_multiple(data_s, statistics.median(base))
@@ -528,10 +490,8 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
                 "numpy.loadtxt alone",
             )
         )
-        from bench.detector_step import _rows, _time_floor
-
-        rows = _rows(6, duration_s)
-        floor = statistics.median(_time_floor(rows, 6) for _ in range(max(repeats, 3)))
+        rows = step_rows(6, duration_s)
+        floor = statistics.median(time_floor(rows, 6) for _ in range(max(repeats, 3)))
         report.add(
             Figure(
                 "replay_csv_us_per_sample",
@@ -555,7 +515,7 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
 
         replay, base = timed_side_by_side(
             [
-                _cli_replay(["replay", str(log_path), "--config", str(CONFIG), "--json"]),
+                quiet_cli(["replay", str(log_path), "--config", str(CONFIG), "--json"]),
                 reader_alone,
             ],
             repeats,
@@ -867,9 +827,9 @@ def _worker_config(tmp: Path, channel: str) -> Any:
     """The daemon latency bench's robot config (ns12, virtual bus, a 1 s input timeout so that
     a scheduling stall of the producer is not an input-loss fault; a real loss shows as dropped
     frames)."""
-    from bench.daemon_latency import _config
+    from bench.daemon_latency import latency_config
 
-    return _config(tmp, channel)
+    return latency_config(tmp, channel)
 
 
 # ------------------------------------------------------------------ sustained input: search
@@ -1219,34 +1179,13 @@ def section_hil(report: Report, run_guest: bool) -> None:
 SECTIONS = ("detector", "replay", "latency", "sustained", "hil")
 
 
-def _git_rev() -> str:
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
-        return rev + ("+dirty" if dirty.strip() else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "?"
-
-
 def run(quick: bool, sections: Iterable[str], hil: bool) -> Report:
     report = Report()
     report.meta = {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "python": sys.version.split()[0],
         "cores": os.cpu_count(),
-        "git": _git_rev(),
+        "git": git_commit(dirty=True),
         "quick": quick,
         "command": "python -m bench.compute " + " ".join(sys.argv[1:]),
         "build": _build.describe(),

@@ -50,6 +50,7 @@ from typing import Any
 import can
 from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 
+from bench.common import virtual_config
 from vcs_edge.config import MetricsConfig, RobotConfig, load_config
 from vcs_edge.daemon import DaemonLoop
 from vcs_edge.frames import Command, CommandCode
@@ -57,17 +58,14 @@ from vcs_edge.frames import Command, CommandCode
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _config(tmp: Path, channel: str, metrics_port: int | None = None) -> RobotConfig:
-    config = load_config(ROOT / "configs" / "ns12.yaml")
+def latency_config(tmp: Path, channel: str, metrics_port: int | None = None) -> RobotConfig:
+    config = virtual_config(tmp, channel)
     # A generous input timeout: on a shared machine a scheduling stall must not turn the
     # benchmark into a fault test.
     return replace(
         config,
         metrics=MetricsConfig(listen=None if metrics_port is None else ("127.0.0.1", metrics_port)),
         supervision=replace(config.supervision, input_timeout_s=1.0),
-        bus=replace(config.bus, interface="virtual", channel=channel, bitrate=None),
-        state=replace(config.state, dir=tmp / "state"),
-        events=replace(config.events, dir=tmp / "events"),
     )
 
 
@@ -161,7 +159,7 @@ class _TimingBus:
 
 def daemon_latency(trials: int, metrics_port: int | None = None) -> tuple[list[float], list[float]]:
     with tempfile.TemporaryDirectory() as tmp:
-        config = _config(Path(tmp), "bench-lat", metrics_port)
+        config = latency_config(Path(tmp), "bench-lat", metrics_port)
         script = _Script(config)
         ref: list[DaemonLoop] = []
         proxy: list[_TimingBus] = []
@@ -343,7 +341,7 @@ def cpu_breakdown(
     """Run the real loop for ``seconds`` at 1 kHz x 6 joints on ``bus`` ("virtual" or
     "socket", see the module docstring) and measure who spends what."""
     with tempfile.TemporaryDirectory() as tmp:
-        config = _config(Path(tmp), "bench-cpu", metrics_port)
+        config = latency_config(Path(tmp), "bench-cpu", metrics_port)
         timers: list[_RecvTimer] = []
         rx_path, tx_path = os.path.join(tmp, "daemon.sock"), os.path.join(tmp, "plc.sock")
 
@@ -475,7 +473,7 @@ def _frame_cpu_us(cycles: int, with_metrics: bool) -> float:
     the bus hands frames out at once). With metrics: the endpoint up, never published (its cost
     per publication is measured apart), so the figure is the per-frame and per-sample part."""
     with tempfile.TemporaryDirectory() as tmp:
-        config = _config(Path(tmp), "bench-frames", 0 if with_metrics else None)
+        config = latency_config(Path(tmp), "bench-frames", 0 if with_metrics else None)
         config = replace(config, metrics=replace(config.metrics, interval_s=1e9))
         codec = config.codec()
         frames = []
@@ -500,7 +498,7 @@ def _publish_and_scrape_cpu_us(n: int) -> tuple[float, float, int]:
     from vcs_edge.metrics.exporter import Exporter
 
     with tempfile.TemporaryDirectory() as tmp:
-        config = _config(Path(tmp), "bench-publish")
+        config = latency_config(Path(tmp), "bench-publish")
         daemon = Daemon(config, lambda m: None, worker=IoWorker(threaded=False))
         daemon.start(0.0)
         script = _Script(config)

@@ -25,7 +25,7 @@ import numpy as np
 
 from bench.common import event_starts, fan_out
 from vcs_edge.detector import Detector, DetectorParams, preset
-from vcs_edge.sim.synthetic import SyntheticRun, make_run
+from vcs_edge.synthetic import SyntheticRun, make_run
 
 WINDOW_S = 0.5
 WARMUP_S = 0.5

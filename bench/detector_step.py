@@ -15,23 +15,30 @@ Measured side by side in one run, as medians of repeated passes:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 from vcs_edge.detector import Detector
-from vcs_edge.sim.synthetic import make_run
+from vcs_edge.synthetic import make_run
+
+Rows = list[tuple[float, list[float], list[float]]]
 
 
-def _rows(n_joints: int, duration_s: float) -> list[tuple[float, list[float], list[float]]]:
+def step_rows(n_joints: int, duration_s: float) -> Rows:
+    """(t, I, I_DM) of the synthetic 1 kHz run, as plain floats."""
     run = make_run(rate_hz=1000.0, duration_s=duration_s, n_joints=n_joints, seed=3)
     return list(zip(run.t.tolist(), run.measured.tolist(), run.model.tolist(), strict=True))
 
 
-def _time_step(rows: list[tuple[float, list[float], list[float]]], n_joints: int) -> float:
+def time_step(rows: Rows, n_joints: int) -> float:
+    """µs per ``Detector.step_values`` over ``rows``."""
     det = Detector(n_joints)
     step = det.step_values
     t0 = time.perf_counter()
@@ -40,7 +47,9 @@ def _time_step(rows: list[tuple[float, list[float], list[float]]], n_joints: int
     return (time.perf_counter() - t0) / len(rows) * 1e6
 
 
-def _time_floor(rows: list[tuple[float, list[float], list[float]]], n_joints: int) -> float:
+def time_floor(rows: Rows, n_joints: int) -> float:
+    """µs per sample of the cheapest monitor on the same floats (a constant threshold on
+    |I − I_DM|)."""
     thr = [1.0] * n_joints
     t0 = time.perf_counter()
     hits = 0
@@ -49,31 +58,42 @@ def _time_floor(rows: list[tuple[float, list[float], list[float]]], n_joints: in
     return (time.perf_counter() - t0) / len(rows) * 1e6
 
 
-def _replay_speed(duration_s: float, repeats: int) -> float:
-    from vcs_edge.cli import main
-
+def write_csv(path: Path, duration_s: float) -> int:
+    """The tabular replay contract (t, i_k, idm_k, cycle_start) of a 1 kHz × 6-joint synthetic
+    run; returns its samples."""
     run = make_run(rate_hz=1000.0, duration_s=duration_s, n_joints=6, seed=4)
-    fd, path = tempfile.mkstemp(suffix=".csv")
-    with os.fdopen(fd, "w") as f:
+    with path.open("w") as f:
         f.write("t," + ",".join(f"i_{k}" for k in range(1, 7)) + ","
                 + ",".join(f"idm_{k}" for k in range(1, 7)) + ",cycle_start\n")
         for t, i, m, c in zip(run.t, run.measured, run.model, run.cycle_start, strict=True):
             f.write(f"{t:.6f}," + ",".join(f"{v:.4f}" for v in i) + ","
                     + ",".join(f"{v:.4f}" for v in m) + f",{int(c)}\n")
-    speeds = []
-    try:
+    return len(run.t)
+
+
+def quiet_cli(args: list[str]) -> Callable[[], None]:
+    """``vcs-edge ARGS`` in process, stdout discarded (what a user runs, minus the start-up)."""
+    from vcs_edge.cli import main
+
+    def run() -> None:
+        with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+            code = main(args)
+        if code != 0:
+            raise RuntimeError(f"vcs-edge {' '.join(args)} exited {code}")
+
+    return run
+
+
+def _replay_speed(duration_s: float, repeats: int) -> float:
+    with tempfile.TemporaryDirectory(prefix="detector_step_") as tmp:
+        path = Path(tmp) / "run.csv"
+        write_csv(path, duration_s)
+        replay = quiet_cli(["replay", str(path), "--json"])
+        speeds = []
         for _ in range(repeats):
-            devnull = open(os.devnull, "w")  # noqa: SIM115
-            stdout, sys.stdout = sys.stdout, devnull
             t0 = time.perf_counter()
-            try:
-                main(["replay", path, "--json"])
-            finally:
-                sys.stdout = stdout
-                devnull.close()
+            replay()
             speeds.append(duration_s / (time.perf_counter() - t0))
-    finally:
-        os.unlink(path)
     return statistics.median(speeds)
 
 
@@ -87,9 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     report: dict[str, object] = {"python": sys.version.split()[0]}
     over_floor: dict[int, float] = {}
     for nj in (6, 12):
-        rows = _rows(nj, duration)
-        steps = [_time_step(rows, nj) for _ in range(repeats)]
-        floors = [_time_floor(rows, nj) for _ in range(repeats)]
+        rows = step_rows(nj, duration)
+        steps = [time_step(rows, nj) for _ in range(repeats)]
+        floors = [time_floor(rows, nj) for _ in range(repeats)]
         step, floor = statistics.median(steps), statistics.median(floors)
         report[f"step_us_{nj}j"] = round(step, 2)
         report[f"floor_us_{nj}j"] = round(floor, 2)

@@ -42,14 +42,14 @@ import tempfile
 import time
 from collections import Counter, deque
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import can
 
-from vcs_edge.config import RobotConfig, load_config
+from bench.common import fan_out, virtual_config
+from vcs_edge.config import RobotConfig
 from vcs_edge.daemon import Daemon, IoWorker
 from vcs_edge.frames import Command, CommandCode, StopReason
 
@@ -85,13 +85,7 @@ def load_run() -> Run:
 
 
 def config(tmp: Path) -> RobotConfig:
-    cfg = load_config(ROOT / "configs" / "ns12.yaml")
-    return replace(
-        cfg,
-        bus=replace(cfg.bus, interface="virtual", channel="bench-fuzz", bitrate=None),
-        state=replace(cfg.state, dir=tmp / "state"),
-        events=replace(cfg.events, dir=tmp / "events"),
-    )
+    return virtual_config(tmp, "bench-fuzz")
 
 
 def std(ident: int, data: bytes | bytearray, t: float) -> can.Message:
@@ -292,6 +286,10 @@ def fuzz_run(kind: str | None, loops: int, rate: float = RATE, seed: int = 1) ->
     }
 
 
+def _fuzz_job(job: tuple[str | None, int, float]) -> dict[str, Any]:
+    return fuzz_run(*job)
+
+
 def loops_for(frames: int) -> int:
     run = load_run()
     return max(1, -(-frames // (RATE * len(run.t))))
@@ -312,8 +310,7 @@ def main(argv: list[str] | None = None) -> int:
     # The red team's cases at their own rates: a faulty node at 10 frames/s, one spoofed
     # Armed = 0 frame per cycle.
     jobs += [("random", node_loops, 10.0 * load_run().period), ("armed", node_loops, 1.0)]
-    with ProcessPoolExecutor(args.workers) as pool:
-        results = list(pool.map(fuzz_run, *zip(*jobs, strict=True)))
+    results = fan_out(_fuzz_job, jobs, args.workers)
     print("the box run in a loop (one contact per 15 s); rate = fuzz frames per control cycle")
     head = ("kind", "rate", "robot s", "caught", "covered", "false", "fuzz", "frames/s")
     print(

@@ -12,7 +12,7 @@ import pytest
 
 from bench.baselines import constant, momentum
 from vcs_edge.detector import Detector
-from vcs_edge.sim.synthetic import make_run
+from vcs_edge.synthetic import make_run
 
 # -- baseline 1: the residue is the detector's own ------------------------------------------------
 

@@ -16,7 +16,7 @@ from bench.baselines import constant
 from bench.real import Labels, score
 from vcs_edge.cli import main as cli_main
 from vcs_edge.detector import DEFAULT, Detector
-from vcs_edge.sim.synthetic import make_run
+from vcs_edge.synthetic import make_run
 
 # -- score.py's rule ------------------------------------------------------------------------------
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vcs_edge.cli import main
-from vcs_edge.sim.synthetic import make_run
+from vcs_edge.synthetic import make_run
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "configs" / "example-left-right-eos.csv"

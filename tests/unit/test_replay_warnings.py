@@ -12,7 +12,7 @@ import pytest
 
 from vcs_edge.cli import main
 from vcs_edge.config import load_config
-from vcs_edge.sim.synthetic import make_run
+from vcs_edge.synthetic import make_run
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "configs"

@@ -10,7 +10,7 @@ import pytest
 
 from tests.unit.detector.helpers import trip_events
 from vcs_edge.detector import BatchResult, Detector, DetectorParams, Sample
-from vcs_edge.sim.synthetic import make_run
+from vcs_edge.synthetic import make_run
 
 
 def stream_input(seed: int):

@@ -34,7 +34,7 @@ def _signals() -> dict[str, tuple[Any, ...]]:
     """name -> (n_joints, t, measured, model, adapt_request, cycle_start)."""
     from bench.compute import _synthetic
     from tests.unit.detector.test_batch_and_rate import stream_input
-    from vcs_edge.sim.synthetic import make_run
+    from vcs_edge.synthetic import make_run
 
     out: dict[str, tuple[Any, ...]] = {}
     t, meas, model, req, cyc = stream_input(4)  # bad samples, a gap, a contact, requests
