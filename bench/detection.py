@@ -234,13 +234,16 @@ class RunData:
     idm_check_a: float  # |I_DM(rebuilt controller model) − recorded I_DM|, A
 
 
+ARRAYS = ("t", "i", "idm", "cycle_start", "contact_force", "q", "qd")
+
+
 def simulate(spec: RunSpec, cache: bool = True) -> RunData:
-    """The open-loop run of ``spec`` (from the cache if there)."""
+    """The open-loop run of ``spec`` (from the cache if there; None stored as NaN or -1)."""
     path = CACHE_DIR / f"{spec.key()}.npz"
     if cache and path.is_file():
         with np.load(path) as z:
             return RunData(
-                **{k: z[k] for k in ("t", "i", "idm", "cycle_start", "contact_force", "q", "qd")},
+                **{k: z[k] for k in ARRAYS},
                 first_contact_t=_none_if_nan(float(z["first_contact_t"])),
                 first_contact_sample=_none_if_neg(int(z["first_contact_sample"])),
                 peak_force=float(z["peak_force"]),
@@ -249,38 +252,25 @@ def simulate(spec: RunSpec, cache: bool = True) -> RunData:
     from vcs_edge.sim import Simulation
 
     sim = Simulation(spec.config())
-    n = round(spec.duration_s * spec.rate_hz)
-    rows = [sim.step() for _ in range(n)]
+    rows = [sim.step() for _ in range(round(spec.duration_s * spec.rate_hz))]
     res = sim.result
     data = RunData(
-        t=np.array([s.t for s in rows]),
-        i=np.array([s.i for s in rows]),
-        idm=np.array([s.idm for s in rows]),
-        cycle_start=np.array([s.cycle_start for s in rows], dtype=bool),
-        contact_force=np.array([s.contact_force for s in rows]),
-        q=np.array([s.q for s in rows]),
-        qd=np.array([s.qd for s in rows]),
+        **{k: np.array([getattr(s, k) for s in rows]) for k in ARRAYS},
         first_contact_t=res.first_contact_t,
         first_contact_sample=res.first_contact_sample,
         peak_force=res.peak_force,
         idm_check_a=_idm_check(sim, rows),
     )
+    data.cycle_start = data.cycle_start.astype(bool)
     if cache:
         CACHE_DIR.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+        fc_t, fc_k = data.first_contact_t, data.first_contact_sample
         np.savez_compressed(
             tmp,
-            t=data.t,
-            i=data.i,
-            idm=data.idm,
-            cycle_start=data.cycle_start,
-            contact_force=data.contact_force,
-            q=data.q,
-            qd=data.qd,
-            first_contact_t=np.nan if data.first_contact_t is None else data.first_contact_t,
-            first_contact_sample=-1
-            if data.first_contact_sample is None
-            else data.first_contact_sample,
+            **{k: getattr(data, k) for k in ARRAYS},
+            first_contact_t=np.nan if fc_t is None else fc_t,
+            first_contact_sample=-1 if fc_k is None else fc_k,
             peak_force=data.peak_force,
             idm_check_a=data.idm_check_a,
         )

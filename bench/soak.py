@@ -67,7 +67,7 @@ from vcs_edge.daemon.store import StateStore
 from vcs_edge.detector import Detector, DetectorParams
 from vcs_edge.detector.events import EventMerger
 from vcs_edge.detector.motion import MOVING
-from vcs_edge.detector.values import DetectorState
+from vcs_edge.detector.values import Decision, DetectorState
 
 MODES = ("basic", "adaptive")
 REARM_S = 0.5
@@ -299,135 +299,107 @@ class _ContextRecorder:
 # -- one run --------------------------------------------------------------------------------
 
 
+class _Watch:
+    """One detector of a run and what the soak keeps of it: its false stops (with their
+    context, if asked) and its trace."""
+
+    def __init__(self, n: int, params: DetectorParams, spec: Any, context: bool = True) -> None:
+        self.det = Detector(n, params)
+        self.counter = StopCounter(REARM_S)
+        self.trace = Trace(n, spec.trace_every_s)
+        self.context = _ContextRecorder(spec.rate_hz) if context else None
+        self._step = self.det.step_values
+
+    def step(self, t: float, s: Any, request: bool) -> Decision:
+        d = self._step(t, s.i, s.idm, request, s.cycle_start)
+        ctx = self.context
+        if ctx is not None:
+            ctx.push(d)
+        if True in d.collision and self.counter.update(t, d.collision) and ctx is not None:
+            ctx.start(self.counter.stops[-1])
+        if not d.warming_up:
+            self.trace.observe(d.residue, d.s_coll, d.motion)
+        return d
+
+    def record(self, t: float, d: Decision) -> None:
+        """Close the trace interval at ``d`` (the learned Coll_ident from the detector's state)."""
+        self.trace.record(t, d.coll_bias, [j.coll_ident for j in self.det.export_state().joints])
+
+    def stops(self, limit: int | None = None) -> list[dict[str, Any]]:
+        """The false stops as JSON (the context recorder's working keys left out)."""
+        return [
+            {k: v for k, v in st.items() if not k.startswith("_")}
+            for st in self.counter.stops[:limit]
+        ]
+
+
 def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) -> dict[str, Any]:
     """Stream one run through both detectors; returns its JSON-ready result."""
     from vcs_edge.sim import Simulation
 
     wall0 = time.perf_counter()
     sim = Simulation.from_scenario(
-        spec.scenario,
-        seed=spec.seed,
-        rate_hz=spec.rate_hz,
-        payload_error_pct=spec.payload_error_pct,
-        model_seed=spec.model_seed,
-        arm=spec.arm,
+        spec.scenario, seed=spec.seed, rate_hz=spec.rate_hz,
+        payload_error_pct=spec.payload_error_pct, model_seed=spec.model_seed, arm=spec.arm,
     )
-    n = sim.n_joints
     thermal = sim.config.effects.thermal
-    dets = {m: Detector(n, params) for m in MODES}
-    counters = {m: StopCounter(REARM_S) for m in MODES}
-    traces = {m: Trace(n, spec.trace_every_s) for m in MODES}
-    contexts = {m: _ContextRecorder(spec.rate_hz) for m in MODES}
+    watches = {m: _Watch(sim.n_joints, params, spec) for m in MODES}
+    basic, adaptive = watches["basic"], watches["adaptive"]
     drift: list[list[float]] = []
     contact_samples = 0
     cycles = -1
     request_t: float | None = None
     n_samples = round(spec.duration_s * spec.rate_hz)
-    step = sim.step
-    basic_step = dets["basic"].step_values
-    adapt_step = dets["adaptive"].step_values
-    cb, ca = counters["basic"], counters["adaptive"]
-    tb, ta = traces["basic"], traces["adaptive"]
-    xb, xa = contexts["basic"], contexts["adaptive"]
     next_partial = 600.0
+
+    def result(sim_s: float, complete: bool) -> dict[str, Any]:
+        modes = {
+            mode: {
+                "false_stops": w.counter.count,
+                "stops": w.stops(),
+                "final_state": w.det.export_state().as_dict(),
+                "counters": asdict(w.det.counters),
+                "trace": w.trace.as_dict(),
+            }
+            for mode, w in watches.items()
+        }
+        return {
+            "spec": asdict(spec),
+            "complete": complete,
+            "sim_s": round(sim_s, 3),
+            "wall_s": round(time.perf_counter() - wall0, 2),
+            "request_t": request_t,
+            "contact_samples": contact_samples,
+            "drift": {"columns": ["t", "coulomb_factor", "viscous_factor"], "rows": drift},
+            "modes": modes,
+        }
+
     for _ in range(n_samples):
-        s = step()
+        s = sim.step()
         t = s.t
-        cs = s.cycle_start
         request = False
-        if cs:
+        if s.cycle_start:
             cycles += 1
             if cycles == REQUEST_CYCLE:
-                request = True
-                request_t = t
-        db = basic_step(t, s.i, s.idm, False, cs)
-        da = adapt_step(t, s.i, s.idm, request, cs)
+                request, request_t = True, t
+        db = basic.step(t, s, False)
+        da = adaptive.step(t, s, request)
         if s.contact:
             contact_samples += 1  # the soak is collision-free: must stay 0
-        xb.push(db)
-        xa.push(da)
-        if True in db.collision and cb.update(t, db.collision):
-            xb.start(cb.stops[-1])
-        if True in da.collision and ca.update(t, da.collision):
-            xa.start(ca.stops[-1])
-        if not db.warming_up:
-            tb.observe(db.residue, db.s_coll, db.motion)
-            ta.observe(da.residue, da.s_coll, da.motion)
-        if t >= tb.next_t:
-            for mode, d, tr in (("basic", db, tb), ("adaptive", da, ta)):
-                state = dets[mode].export_state()
-                tr.record(t, d.coll_bias, [j.coll_ident for j in state.joints])
+        if t >= basic.trace.next_t:
+            basic.record(t, db)
+            adaptive.record(t, da)
             drift.append([round(t, 3), *(round(f, 5) for f in thermal.factors(t))])
             if partial is not None and t >= next_partial:
                 next_partial += 600.0
-                snapshot = _run_result(
-                    spec,
-                    dets,
-                    counters,
-                    traces,
-                    drift,
-                    contact_samples,
-                    request_t,
-                    sim_s=t,
-                    wall0=wall0,
-                    complete=False,
-                )
-                write_json(partial, snapshot, compact=True)
-    for x in contexts.values():
-        x.finish()
-    result = _run_result(
-        spec,
-        dets,
-        counters,
-        traces,
-        drift,
-        contact_samples,
-        request_t,
-        sim_s=n_samples / spec.rate_hz,
-        wall0=wall0,
-        complete=True,
-    )
+                write_json(partial, result(t, complete=False), compact=True)
+    for w in watches.values():
+        assert w.context is not None
+        w.context.finish()
+    out = result(n_samples / spec.rate_hz, complete=True)
     if partial is not None:
-        write_json(partial, result, compact=True)
-    return result
-
-
-def _run_result(
-    spec: RunSpec,
-    dets: dict[str, Detector],
-    counters: dict[str, StopCounter],
-    traces: dict[str, Trace],
-    drift: list[list[float]],
-    contact_samples: int,
-    request_t: float | None,
-    *,
-    sim_s: float,
-    wall0: float,
-    complete: bool,
-) -> dict[str, Any]:
-    modes: dict[str, Any] = {}
-    for mode in MODES:
-        det = dets[mode]
-        stops = [
-            {k: v for k, v in s.items() if not k.startswith("_")} for s in counters[mode].stops
-        ]
-        modes[mode] = {
-            "false_stops": len(stops),
-            "stops": stops,
-            "final_state": det.export_state().as_dict(),
-            "counters": asdict(det.counters),
-            "trace": traces[mode].as_dict(),
-        }
-    return {
-        "spec": asdict(spec),
-        "complete": complete,
-        "sim_s": round(sim_s, 3),
-        "wall_s": round(time.perf_counter() - wall0, 2),
-        "request_t": request_t,
-        "contact_samples": contact_samples,
-        "drift": {"columns": ["t", "coulomb_factor", "viscous_factor"], "rows": drift},
-        "modes": modes,
-    }
+        write_json(partial, out, compact=True)
+    return out
 
 
 def _job(args: tuple[RunSpec, DetectorParams, str | None]) -> dict[str, Any]:
@@ -661,55 +633,46 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
         spec.scenario, seed=spec.seed, warm_start=spec.warm_start_s, **common
     )
     n = sim.n_joints
-    det_a = Detector(n, params)
-    counter_a = StopCounter(REARM_S)
-    trace_a = Trace(n, spec.trace_every_s)
+    warm = _Watch(n, params, spec, context=False)
     peak = [0.0] * n
     cycles = -1
     request_t: float | None = None
-    step, det_step = sim.step, det_a.step_values
     for _ in range(round(spec.warm_s * spec.rate_hz)):
-        s = step()
+        s = sim.step()
         request = False
         if s.cycle_start:
             cycles += 1
             if cycles == REQUEST_CYCLE:
                 request, request_t = True, s.t
-        d = det_step(s.t, s.i, s.idm, request, s.cycle_start)
-        if True in d.collision:
-            counter_a.update(s.t, d.collision)
+        d = warm.step(s.t, s, request)
         if not d.warming_up:
-            trace_a.observe(d.residue, d.s_coll, d.motion)
             for j, r in enumerate(d.residue):
                 if abs(r) > peak[j]:
                     peak[j] = abs(r)
-        if s.t >= trace_a.next_t:
-            trace_a.record(s.t, d.coll_bias, [j.coll_ident for j in det_a.export_state().joints])
-    exported = det_a.export_state()
+        if s.t >= warm.trace.next_t:
+            warm.record(s.t, d)
+    exported = warm.det.export_state()
     saved = store_round_trip(exported)
     warm_thr = constant_thresholds(peak)
     phase_a = {
         "sim_s": round(spec.warm_s, 3),
         "request_t": request_t,
-        "false_stops": counter_a.count,
-        "stops": counter_a.stops[:MAX_CONTEXTS],
+        "false_stops": warm.counter.count,
+        "stops": warm.counter.stops[:MAX_CONTEXTS],
         "peak_abs_r": [round(v, 5) for v in peak],
         "thresholds": {k: [round(v, 5) for v in thr] for k, thr in warm_thr.items()},
         "saved_state": saved.as_dict(),
         "round_trip_exact": saved == exported,
         "m_err_at_end": [round(v, 5) for v in d.m_err],
-        "trace": trace_a.as_dict(),
+        "trace": warm.trace.as_dict(),
         "drift_factors_at_end": list(sim.config.effects.thermal.factors(spec.warm_s)),
     }
 
     # phase B: the next shift from cold
     sim = Simulation.from_scenario(spec.scenario, seed=spec.seed_b, warm_start=0.0, **common)
     thermal = sim.config.effects.thermal
-    dets = {m: Detector(n, params) for m in RESTART_DETECTORS}
-    dets["restored"].restore_state(saved)  # the daemon at start (core.py)
-    counters = {m: StopCounter(REARM_S) for m in RESTART_DETECTORS}
-    traces = {m: Trace(n, spec.trace_every_s) for m in RESTART_DETECTORS}
-    contexts = {m: _ContextRecorder(spec.rate_hz) for m in RESTART_DETECTORS}
+    watches = {m: _Watch(n, params, spec) for m in RESTART_DETECTORS}
+    watches["restored"].det.restore_state(saved)  # the daemon at start (core.py)
     consts = {
         "const_warm+0": ConstantMonitor(warm_thr["+0"], spec.trace_every_s),
         "const_warm+15": ConstantMonitor(warm_thr["+15"], spec.trace_every_s),
@@ -721,29 +684,21 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
     drift: list[list[float]] = []
     cycles = -1
     relearn_t: float | None = None
-    step = sim.step
-    steps = [(m, dets[m].step_values, counters[m], traces[m], contexts[m]) for m in dets]
     const_list = list(consts.values())
     const_cold = [consts["const_cold+0"], consts["const_cold+15"]]
-    trace0 = traces["restored"]
+    trace0 = watches["restored"].trace
     contact_samples = 0
     for _ in range(round(spec.cold_s * spec.rate_hz)):
-        s = step()
+        s = sim.step()
         t, cs = s.t, s.cycle_start
         if cs:
             cycles += 1
         decisions = {}
-        for m, fn, counter, trace, ctx in steps:
+        for m, w in watches.items():
             request = m == "relearned" and cs and cycles == REQUEST_CYCLE
             if request:
                 relearn_t = t
-            d = fn(t, s.i, s.idm, request, cs)
-            decisions[m] = d
-            ctx.push(d)
-            if True in d.collision and counter.update(t, d.collision):
-                ctx.start(counter.stops[-1])
-            if not d.warming_up:
-                trace.observe(d.residue, d.s_coll, d.motion)
+            decisions[m] = w.step(t, s, request)
         if s.contact:
             contact_samples += 1
         d = decisions["basic"]  # R is the same in every detector: one filter, the same input
@@ -762,10 +717,8 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
                     const_cold[0].set_threshold(cold_thr["+0"])
                     const_cold[1].set_threshold(cold_thr["+15"])
         if t >= trace0.next_t:
-            for m, det in dets.items():
-                traces[m].record(
-                    t, decisions[m].coll_bias, [j.coll_ident for j in det.export_state().joints]
-                )
+            for m, w in watches.items():
+                w.record(t, decisions[m])
             for c in const_list:
                 c.record()
             drift.append(
@@ -775,19 +728,16 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
                     *(round(v, 5) for v in decisions["restored"].m_err),
                 ]
             )
-    for x in contexts.values():
-        x.finish()
     methods: dict[str, Any] = {}
-    for m, det in dets.items():
+    for m, w in watches.items():
+        assert w.context is not None
+        w.context.finish()
         methods[m] = {
-            "false_stops": counters[m].count,
-            "trip_samples": sum(st["trips"] for st in counters[m].stops),
-            "stops": [
-                {k: v for k, v in st.items() if not k.startswith("_")}
-                for st in counters[m].stops[: 2 * MAX_CONTEXTS]
-            ],
-            "final_state": det.export_state().as_dict(),
-            "trace": traces[m].as_dict(),
+            "false_stops": w.counter.count,
+            "trip_samples": sum(st["trips"] for st in w.counter.stops),
+            "stops": w.stops(2 * MAX_CONTEXTS),
+            "final_state": w.det.export_state().as_dict(),
+            "trace": w.trace.as_dict(),
         }
     for name, c in consts.items():
         methods[name] = c.as_dict()
