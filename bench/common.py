@@ -7,6 +7,7 @@ import json
 import os
 import platform
 import shlex
+import socket
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
@@ -98,6 +99,13 @@ def fan_out(fn: Callable[[Job], Out], jobs: Sequence[Job], workers: int) -> list
         return [fn(j) for j in jobs]
     with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
         return list(pool.map(fn, jobs))
+
+
+def free_port() -> int:
+    """A free TCP port on the loopback interface."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def write_json(path: Path, data: Any, *, compact: bool = False) -> None:

@@ -50,7 +50,7 @@ from typing import Any
 import can
 from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 
-from bench.common import virtual_config
+from bench.common import free_port, virtual_config
 from vcs_edge.config import MetricsConfig, RobotConfig, load_config
 from vcs_edge.daemon import DaemonLoop
 from vcs_edge.frames import Command, CommandCode
@@ -431,12 +431,6 @@ while True:
         pass
     time.sleep(period)
 """
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class _ReplayBus(can.BusABC):

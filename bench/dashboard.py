@@ -17,7 +17,6 @@ import argparse
 import json
 import math
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,6 +27,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from bench.common import free_port
+
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ROOT / "configs" / "monitoring" / "vcs-edge-rules.yml"
 ROBOT = "ns12"  # robot.name of the packaged config the demo runs
@@ -35,12 +36,6 @@ ROBOT = "ns12"  # robot.name of the packaged config the demo runs
 
 class RigError(RuntimeError):
     pass
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class PrometheusRig:

@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shlex
 import statistics
 import sys
 import tempfile
@@ -51,7 +50,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines.constant import filtered_residue
-from bench.common import trip_decision
+from bench.common import command_line, trip_decision, write_json
 from vcs_edge.detector import (
     DEFAULT,
     BatchResult,
@@ -630,8 +629,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               + (f" and {summary}" if args.summary_png else ""))
     if args.json:
         doc = {
-            "command": "python -m bench.real " + shlex.join(sys.argv[1:] if argv is None
-                                                            else list(argv)),
+            "command": command_line("bench.real", argv),
             "date": datetime.now(UTC).strftime("%Y-%m-%d"),
             "free": inputs.free.name,
             "collision": inputs.collision.name,
@@ -642,8 +640,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "params": params.as_dict(),
             "methods": results,
         }
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+        write_json(args.json, doc)
     return 0
 
 

@@ -83,12 +83,12 @@ def _daemon_path() -> dict[str, np.ndarray[Any, Any]]:
     import math
     import tempfile
 
-    from bench.daemon_latency import _config
+    from bench.daemon_latency import latency_config
     from vcs_edge.daemon import Daemon, IoWorker
 
     sent: list[tuple[int, bytes]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        config = _config(Path(tmp), "unused")
+        config = latency_config(Path(tmp), "unused")
         codec = config.codec()
         daemon = Daemon(
             config,
