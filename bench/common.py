@@ -3,6 +3,7 @@ and trips → events through the package's ``EventMerger`` (the rule replay and 
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -28,6 +29,8 @@ if TYPE_CHECKING:
     from vcs_edge.config import RobotConfig
 
 ROOT = Path(__file__).resolve().parent.parent
+CONFIG = Path("configs/ns12.yaml")
+"""The daemon's robot, the simulation benches' detector parameters (relative: as given)."""
 Job = TypeVar("Job")
 Out = TypeVar("Out")
 
@@ -71,6 +74,34 @@ def run_metadata(command: str, started: datetime, wall_s: float) -> dict[str, An
     }
 
 
+def simulation_parser(module: str, doc: str | None, out: Path) -> argparse.ArgumentParser:
+    """The command line the simulation benches share: --quick, --rate, --workers, --config,
+    --out (``out``: the full run's result)."""
+    parser = argparse.ArgumentParser(
+        prog=f"python -m {module}", description=doc,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--quick", action="store_true", help="CI smoke test (< 20 s)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--config", type=Path, default=CONFIG, help="robot YAML (detector)")
+    parser.add_argument("--out", type=Path, default=None, help=f"JSON result (full: {out})")
+    return parser
+
+
+def parse_set(items: Sequence[str]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` pairs; VALUE is read as YAML (numbers, lists, true/false, null)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
 def utc_now() -> datetime:
     return datetime.now(UTC)
 
@@ -80,7 +111,7 @@ def virtual_config(tmp: Path, channel: str) -> RobotConfig:
     state and event files under ``tmp``."""
     from vcs_edge.config import load_config
 
-    config = load_config(ROOT / "configs" / "ns12.yaml")
+    config = load_config(ROOT / CONFIG)
     return replace(
         config,
         bus=replace(config.bus, interface="virtual", channel=channel, bitrate=None),

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.common import event_starts, fan_out
+from bench.common import event_starts, fan_out, parse_set
 from vcs_edge.detector import Detector, DetectorParams, preset
 from vcs_edge.synthetic import SyntheticRun, make_run
 
@@ -164,13 +164,6 @@ def _summ(delays: list[float | None]) -> dict[str, Any]:
     }
 
 
-def _parse_set(items: list[str]) -> dict[str, Any]:
-    """KEY=VALUE pairs; VALUE is read as YAML (numbers, lists, true/false, strings)."""
-    import yaml
-
-    return {key: yaml.safe_load(value) for key, _, value in (i.partition("=") for i in items)}
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
@@ -181,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--peaks", default=None, help="collision peaks in A, comma separated")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    params = preset(args.preset).updated(_parse_set(args.set))
+    params = preset(args.preset).updated(parse_set(args.set))
     seeds = 2 if args.quick else args.seeds
     rates = (1000.0,) if args.quick else (100.0, 1000.0)
     peaks = (1.0,) if args.quick else (0.6, 1.2)

@@ -216,14 +216,8 @@ def fuzz_run(kind: str | None, loops: int, rate: float = RATE, seed: int = 1) ->
         busy = 0.0  # time inside the daemon
         for k, t, i in robot(run, loops):
             now[0] = t
-            genuine = codec.encode_cycle(
-                run.measured[i],
-                run.feedforward[i],
-                counter=k,
-                armed=True,
-                cycle_start=run.cycle_start[i],
-                t=t,
-            )
+            genuine = codec.encode_cycle(run.measured[i], run.feedforward[i], counter=k,
+                                         armed=True, cycle_start=run.cycle_start[i], t=t)
             frames = list(genuine)
             if fuzzer is not None:
                 extra = fuzzer.frames(k % 64, t, genuine, rate)

@@ -50,7 +50,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines.constant import filtered_residue
-from bench.common import command_line, trip_decision, write_json
+from bench.common import command_line, parse_set, trip_decision, write_json
 from vcs_edge.detector import (
     DEFAULT,
     BatchResult,
@@ -523,19 +523,6 @@ def write_figures(runs: dict[str, dict[str, Run]], inputs: Inputs, fig_dir: Path
 # --- command line ------------------------------------------------------------------------------
 
 
-def _parse_set(items: Sequence[str]) -> dict[str, Any]:
-    """KEY=VALUE pairs; VALUE is read as YAML (numbers, lists, true/false, null)."""
-    import yaml
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
-
 def _labels_for(csv: Path) -> Path | None:
     path = csv.with_name(csv.name.removesuffix(".csv") + ".labels.json")
     return path if path.exists() else None
@@ -589,7 +576,7 @@ def _inputs(args: argparse.Namespace) -> Inputs | None:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        params = DEFAULT.updated(_parse_set(args.set))
+        params = DEFAULT.updated(parse_set(args.set))
         inputs = _inputs(args)
     except (VcsEdgeError, ValueError, FileNotFoundError) as exc:
         print(f"bench.real: {exc}", file=sys.stderr)

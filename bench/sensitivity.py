@@ -24,7 +24,6 @@ The full run writes ``bench/results/sensitivity.json`` and ``docs/img/sensitivit
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import statistics
 import sys
@@ -34,7 +33,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bench.common import command_line, fan_out, run_metadata, utc_now, write_json
+from bench.common import (
+    command_line,
+    fan_out,
+    run_metadata,
+    simulation_parser,
+    utc_now,
+    write_json,
+)
 from vcs_edge.detector import Detector, DetectorParams
 
 MODES = ("basic", "adaptive")
@@ -44,7 +50,6 @@ RAMP_CYCLE = 4
 """The ramp starts in this 0-based cycle: after the request cycle and three learning cycles."""
 TAIL_S = 0.5
 """Simulated seconds after the ramp reaches its plateau."""
-CONFIG = Path("configs/ns12.yaml")
 OUT = Path("bench/results/sensitivity.json")
 IMG = Path("docs/img/sensitivity-force.png")
 
@@ -294,22 +299,13 @@ def table(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m bench.sensitivity",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--quick", action="store_true", help="CI smoke test (< 20 s)")
+    parser = simulation_parser("bench.sensitivity", __doc__, OUT)
     parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz")
     parser.add_argument(
         "--ramp-rates",
         default="200,1000",
         help="force ramp slopes, N/s, comma-separated (200: the preset's quasi-static push)",
     )
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--config", type=Path, default=CONFIG, help="robot YAML (detector)")
-    parser.add_argument("--out", type=Path, default=None, help=f"JSON result (full: {OUT})")
     parser.add_argument(
         "--plot", type=Path, default=None, help=f"figure, one per ramp rate (full: {IMG})"
     )

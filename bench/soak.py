@@ -62,7 +62,15 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from bench.common import command_line, fan_out, run_metadata, trip_decision, utc_now, write_json
+from bench.common import (
+    command_line,
+    fan_out,
+    run_metadata,
+    simulation_parser,
+    trip_decision,
+    utc_now,
+    write_json,
+)
 from vcs_edge.daemon.store import StateStore
 from vcs_edge.detector import Detector, DetectorParams
 from vcs_edge.detector.events import EventMerger
@@ -81,7 +89,6 @@ CONTEXT_EVERY_S = 0.01
 """Subsampling of that context (one row per 10 ms)."""
 MAX_CONTEXTS = 10
 """Per run and mode: the first this-many stops keep their context."""
-CONFIG = Path("configs/ns12.yaml")
 OUT = Path("bench/results/soak.json")
 IMG_BIAS = Path("docs/img/soak-coll-bias.png")
 IMG_MARGIN = Path("docs/img/soak-margin.png")
@@ -588,17 +595,8 @@ def plan_restart(
     """The soak's robots (``plan_runs``: payload ±10 %, model draws, noise seeds) for a restart."""
     return [
         RestartSpec(
-            run_id=s.run_id,
-            seed=s.seed,
-            payload_error_pct=s.payload_error_pct,
-            model_seed=s.model_seed,
-            warm_s=warm_s,
-            cold_s=cold_s,
-            rate_hz=rate_hz,
-            trace_every_s=trace_every_s,
-            commission_s=commission_s,
-            seed_b=s.seed + B_SEED_OFFSET,
-            arm=arm,
+            s.run_id, s.seed, s.payload_error_pct, s.model_seed, warm_s, cold_s, rate_hz,
+            trace_every_s, commission_s=commission_s, seed_b=s.seed + B_SEED_OFFSET, arm=arm,
         )
         for s in plan_runs(1.0, runs, rate_hz, trace_every_s, seed0, arm)
     ]
@@ -1096,26 +1094,17 @@ def _summary(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m bench.soak",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--quick", action="store_true", help="CI smoke test (< 20 s)")
+    parser = simulation_parser("bench.soak", __doc__, OUT)
     parser.add_argument("--hours", type=float, default=10.0, help="simulated hours in total")
     parser.add_argument("--runs", type=int, default=4, help="independent runs (cold starts)")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz")
     parser.add_argument("--trace-every", type=float, default=30.0, help="trace period, s")
     parser.add_argument("--seed", type=int, default=1, help="noise seed of the first run")
-    parser.add_argument("--config", type=Path, default=CONFIG, help="robot YAML (detector)")
     parser.add_argument(
         "--robot",
         default="ns12",
         help="simulated arm: ns12 (default), puma560 or cobot6 (the real-calibrated cobot); "
         "another arm's results and figures carry its name",
     )
-    parser.add_argument("--out", type=Path, default=None, help=f"JSON result (full: {OUT})")
     parser.add_argument(
         "--plot-dir", type=Path, default=None, help="directory of the figures (full: docs/img)"
     )
