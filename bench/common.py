@@ -158,6 +158,27 @@ def cached_json(path: Path, compute: Callable[[], Any], cache: bool = True) -> A
     return out
 
 
+# -- figures ---------------------------------------------------------------------------------
+
+
+def pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend: the benches draw files, never a window."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig: Any, path: Path, dpi: int) -> None:
+    """Lay ``fig`` out tight, write it to ``path`` and free it."""
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+
+
 # -- trips → events --------------------------------------------------------------------------
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from bench.common import free_port
+from bench.common import free_port, pyplot, save_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ROOT / "configs" / "monitoring" / "vcs-edge-rules.yml"
@@ -208,10 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--out", default=str(ROOT / "docs" / "img" / "dashboard.png"))
     args = ap.parse_args(argv)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     with tempfile.TemporaryDirectory() as tmp, PrometheusRig(Path(tmp), hold_s=20.0) as rig:
         start = time.time()
@@ -245,8 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         "`vcs-edge demo --metrics` (learning, then a collision at ~10 s)",
         fontsize=10,
     )
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=80)
+    save_figure(fig, Path(args.out), 80)
     print(f"wrote {args.out}")
     return 0
 

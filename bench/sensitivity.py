@@ -36,7 +36,9 @@ from typing import Any
 from bench.common import (
     command_line,
     fan_out,
+    pyplot,
     run_metadata,
+    save_figure,
     simulation_parser,
     utc_now,
     write_json,
@@ -237,10 +239,7 @@ def _job(args: tuple[Case, int, float, float, DetectorParams]) -> dict[str, Any]
 
 
 def plot(result: dict[str, Any], png: Path, ramp_rate: float) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     summary = result["summary"]
     cases = [c for c in summary if c.endswith(f"@{ramp_rate:g}")]
@@ -268,10 +267,7 @@ def plot(result: dict[str, Any], png: Path, ramp_rate: float) -> None:
         f"trip ('–': no trip up to {result['ramp_max_n']:g} N)",
         fontsize=9,
     )
-    fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, png, 110)
 
 
 def _fmt(v: float | None) -> str:

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from bench.baselines.constant import filtered_residue
+from bench.common import pyplot, save_figure
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO.parent / "shared" / "data" / "doosan-dev"
@@ -204,10 +205,7 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
 
 
 def figure(results: dict[str, list[dict[str, float]]], path: Path, command: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     panels = (
         ("std", "residue std (A)"),
@@ -234,10 +232,7 @@ def figure(results: dict[str, list[dict[str, float]]], path: Path, command: str)
         ax.grid(axis="y", alpha=0.3)
     axes.flat[0].legend(fontsize=8)
     fig.suptitle(f"cobot6 preset vs real cobot log (free7, 100 Hz): {command}", fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_figure(fig, path, 90)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -65,7 +65,9 @@ from typing import Any
 from bench.common import (
     command_line,
     fan_out,
+    pyplot,
     run_metadata,
+    save_figure,
     simulation_parser,
     trip_decision,
     utc_now,
@@ -817,10 +819,7 @@ def restart_summary_table(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def plot_restart(result: dict[str, Any], png: Path) -> None:
     """One panel per robot: phase B's closest approach (max over joints, per trace interval)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     runs = result["runs"]
     cols = 2 if len(runs) > 1 else 1
@@ -867,10 +866,7 @@ def plot_restart(result: dict[str, Any], png: Path) -> None:
         f"{runs[0]['spec']['commission_s'] / 60:g} min on)",
         fontsize=10,
     )
-    fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, png, 110)
 
 
 def _restart_summary(result: dict[str, Any]) -> str:
@@ -993,10 +989,7 @@ def _run_title(mode: str, spec: dict[str, Any]) -> str:
 def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
     """Two figures, one column per run: the adaptive Coll_bias (applied, solid; the learned
     Coll_ident, dashed; the friction warm-up, grey) and, per mode, the closest approach."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     runs = result["runs"]
     n = len(runs)
@@ -1029,10 +1022,7 @@ def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
         "axis: Coulomb friction factor of the warm-up)",
         fontsize=9,
     )
-    fig.tight_layout()
-    bias_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(bias_png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, bias_png, 110)
 
     fig, axes = plt.subplots(
         len(MODES),
@@ -1065,9 +1055,7 @@ def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
         f"{runs[0]['spec']['trace_every_s']:g} s interval (1 = threshold; red: false stops)",
         fontsize=9,
     )
-    fig.tight_layout()
-    fig.savefig(margin_png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, margin_png, 110)
 
 
 def _summary(result: dict[str, Any]) -> str:
