@@ -377,10 +377,7 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
             report.add(
                 Figure(
                     f"detector_step_{nj}j_pure_us",
-                    f"detector step, {nj} joints, pure-Python build",
-                    "µs",
-                    pure,
-                    step,
+                    f"detector step, {nj} joints, pure-Python build", "µs", pure, step,
                     "the compiled build (mypyc), this run",
                     note="the ratio is the compiled build's speed-up",
                 )
@@ -394,13 +391,8 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
         }
         report.add(
             Figure(
-                f"detector_step_{nj}j_us",
-                f"detector step, {nj} joints",
-                "µs",
-                step,
-                floor,
-                "bare loop, same floats",
-                note=f"{step / BUDGET_US:.1%} of the 1 kHz budget",
+                f"detector_step_{nj}j_us", f"detector step, {nj} joints", "µs", step, floor,
+                "bare loop, same floats", note=f"{step / BUDGET_US:.1%} of the 1 kHz budget",
             )
         )
 
@@ -482,11 +474,7 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
         }
         report.add(
             Figure(
-                "replay_csv_x_realtime",
-                "CSV replay (1 kHz × 6 j)",
-                "× real time",
-                x,
-                bx,
+                "replay_csv_x_realtime", "CSV replay (1 kHz × 6 j)", "× real time", x, bx,
                 "numpy.loadtxt alone",
             )
         )
@@ -494,12 +482,8 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
         floor = statistics.median(time_floor(rows, 6) for _ in range(max(repeats, 3)))
         report.add(
             Figure(
-                "replay_csv_us_per_sample",
-                "CSV replay, per sample (parse + detect)",
-                "µs",
-                statistics.median(replay) / samples * 1e6,
-                floor,
-                "bare loop, same floats",
+                "replay_csv_us_per_sample", "CSV replay, per sample (parse + detect)", "µs",
+                statistics.median(replay) / samples * 1e6, floor, "bare loop, same floats",
             )
         )
 
@@ -532,12 +516,8 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
         }
         report.add(
             Figure(
-                "replay_candump_x_realtime",
-                "candump replay (1 kHz × 6 j, 4 frames)",
-                "× real time",
-                x,
-                bx,
-                "can.LogReader alone",
+                "replay_candump_x_realtime", "candump replay (1 kHz × 6 j, 4 frames)",
+                "× real time", x, bx, "can.LogReader alone",
             )
         )
 
@@ -566,37 +546,24 @@ def section_latency(report: Report, trials: int, echo_n: int, cpu_s: float) -> N
     for q in ("p50", "p99", "max"):
         report.add(
             Figure(
-                f"latency_virtual_{q}_us",
-                f"stop latency, virtual bus, {q}",
-                "µs",
-                d[q] * 1e6,
-                e[q] * 1e6,
-                f"python-can echo {q}",
+                f"latency_virtual_{q}_us", f"stop latency, virtual bus, {q}", "µs", d[q] * 1e6,
+                e[q] * 1e6, f"python-can echo {q}",
                 note=f"{len(lat)} collisions" if q == "p50" else "",
             )
         )
     for q in ("p50", "p99"):
         report.add(
             Figure(
-                f"latency_virtual_cpu_{q}_us",
-                f"stop path, loop-thread CPU time, {q}",
-                "µs",
-                c[q] * 1e6,
-                e[q] * 1e6,
-                f"python-can echo {q}, wall",
+                f"latency_virtual_cpu_{q}_us", f"stop path, loop-thread CPU time, {q}", "µs",
+                c[q] * 1e6, e[q] * 1e6, f"python-can echo {q}, wall",
                 note="wall minus this = waiting (preemption, GIL)" if q == "p99" else "",
             )
         )
     report.details["cpu_share_1khz"] = {"share": share, "cycles": cycles, "seconds": cpu_s}
     report.add(
         Figure(
-            "cpu_share_1khz_pct",
-            "CPU, 1 kHz × 6 j (daemon_latency.cpu_share)",
-            "% of a core",
-            share * 100,
-            None,
-            "",
-            note="loop thread, 4,000 frames/s",
+            "cpu_share_1khz_pct", "CPU, 1 kHz × 6 j (daemon_latency.cpu_share)", "% of a core",
+            share * 100, None, "", note="loop thread, 4,000 frames/s",
         )
     )
 
@@ -989,13 +956,8 @@ def section_sustained(report: Report, seconds: float, quick: bool) -> None:
     if best is None:
         report.add(
             Figure(
-                "sustained_max_frames_per_s",
-                "sustained input, no sample lost",
-                "frames/s",
-                0.0,
-                saturated,
-                "1 Mbit/s limit, nominal",
-                note="no tried rate passed",
+                "sustained_max_frames_per_s", "sustained input, no sample lost", "frames/s", 0.0,
+                saturated, "1 Mbit/s limit, nominal", note="no tried rate passed",
             )
         )
     else:
@@ -1016,22 +978,14 @@ def section_sustained(report: Report, seconds: float, quick: bool) -> None:
         )
         report.add(
             Figure(
-                "cpu_share_max_rate_pct",
-                "CPU at the max sustained rate",
-                "% of a core",
-                at["cpu_share"] * 100,
-                bare["cpu_share"] * 100,
-                "bare python-can recv loop",
+                "cpu_share_max_rate_pct", "CPU at the max sustained rate", "% of a core",
+                at["cpu_share"] * 100, bare["cpu_share"] * 100, "bare python-can recv loop",
             )
         )
         report.add(
             Figure(
-                "rss_max_rate_mb",
-                "RSS at the max sustained rate",
-                "MB",
-                at["rss_peak"] * mb,
-                bare["rss_peak"] * mb,
-                "bare python-can recv process",
+                "rss_max_rate_mb", "RSS at the max sustained rate", "MB", at["rss_peak"] * mb,
+                bare["rss_peak"] * mb, "bare python-can recv process",
             )
         )
     report.add(
@@ -1061,24 +1015,16 @@ def section_sustained(report: Report, seconds: float, quick: bool) -> None:
     )
     report.add(
         Figure(
-            "rss_saturated_bus_mb",
-            "RSS on a saturated 1 Mbit/s bus",
-            "MB",
-            sat["rss_peak"] * mb,
-            sat_bare["rss_peak"] * mb,
-            "bare python-can recv process",
+            "rss_saturated_bus_mb", "RSS on a saturated 1 Mbit/s bus", "MB", sat["rss_peak"] * mb,
+            sat_bare["rss_peak"] * mb, "bare python-can recv process",
         )
     )
     if "1khz_daemon" in points:
         d, b = points["1khz_daemon"], points["1khz_bare"]
         report.add(
             Figure(
-                "cpu_share_1khz_harness_pct",
-                "CPU, 1 kHz × 6 j (this harness)",
-                "% of a core",
-                d["cpu_share"] * 100,
-                b["cpu_share"] * 100,
-                "bare python-can recv loop",
+                "cpu_share_1khz_harness_pct", "CPU, 1 kHz × 6 j (this harness)", "% of a core",
+                d["cpu_share"] * 100, b["cpu_share"] * 100, "bare python-can recv loop",
                 note="no sample lost" if d["ok"] else "SAMPLES LOST",
             )
         )
@@ -1149,26 +1095,15 @@ def section_hil(report: Report, run_guest: bool) -> None:
     report.details["hil"] = {"source": source, "guest_run": attempt, **hil}
     report.add(
         Figure(
-            "hil_quiet_over_echo",
-            "HIL stop latency, quiet vcan",
-            "× echo",
-            hil["quiet_over_echo"],
-            None,
-            "ratio to the can-utils echo time",
-            ratio=hil["quiet_over_echo"],
-            note=source,
+            "hil_quiet_over_echo", "HIL stop latency, quiet vcan", "× echo", hil["quiet_over_echo"],
+            None, "ratio to the can-utils echo time", ratio=hil["quiet_over_echo"], note=source,
         )
     )
     report.add(
         Figure(
-            "hil_loaded_over_echo",
-            "HIL stop latency, loaded vcan",
-            "× echo",
-            hil["loaded_over_echo"],
-            None,
-            "ratio to the can-utils echo time",
-            ratio=hil["loaded_over_echo"],
-            note=f"{hil['loaded_over_quiet']:.1f} × the quiet bus",
+            "hil_loaded_over_echo", "HIL stop latency, loaded vcan", "× echo",
+            hil["loaded_over_echo"], None, "ratio to the can-utils echo time",
+            ratio=hil["loaded_over_echo"], note=f"{hil['loaded_over_quiet']:.1f} × the quiet bus",
         )
     )
 
