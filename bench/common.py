@@ -1,5 +1,6 @@
-"""What the benchmarks share: run metadata, the process-pool fan-out, JSON results and caches,
-and trips → events through the package's ``EventMerger`` (the rule replay and the daemon use)."""
+"""What the benchmarks share: run metadata and command lines, the daemon's robot on a virtual
+bus, the process-pool fan-out, JSON results and caches, figures, and trips → events through the
+package's ``EventMerger`` (replay's rule)."""
 
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ CONFIG = Path("configs/ns12.yaml")
 Job = TypeVar("Job")
 Out = TypeVar("Out")
 
-# -- run metadata ----------------------------------------------------------------------------
+# -- run metadata and command lines ----------------------------------------------------------
 
 
 def command_line(module: str, argv: Sequence[str] | None) -> str:
@@ -104,6 +105,9 @@ def parse_set(items: Sequence[str]) -> dict[str, Any]:
 
 def utc_now() -> datetime:
     return datetime.now(UTC)
+
+
+# -- the daemon's robot ----------------------------------------------------------------------
 
 
 def virtual_config(tmp: Path, channel: str) -> RobotConfig:
@@ -200,7 +204,5 @@ def event_starts(
     """Start times of the events of a trip series (``EventMerger``: a new event needs
     ``rearm_s`` without any trip). Samples without a trip cannot open one, so only trips are fed."""
     merger = EventMerger(rearm_s)
-    t = np.asarray(t, dtype=float)
-    return [
-        float(t[k]) for k in np.flatnonzero(trips_any) if merger.feed(trip_decision(t[k], (True,)))
-    ]
+    times = np.asarray(t, dtype=float)[np.flatnonzero(trips_any)].tolist()
+    return [tk for tk in times if merger.feed(trip_decision(tk, (True,)))]
