@@ -12,7 +12,7 @@ import shlex
 import socket
 import subprocess
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from datetime import UTC, datetime
@@ -122,6 +122,19 @@ def virtual_config(tmp: Path, channel: str) -> RobotConfig:
         state=replace(config.state, dir=tmp / "state"),
         events=replace(config.events, dir=tmp / "events"),
     )
+
+
+def samples_with_request(
+    sim: Any, n_samples: int, request_cycle: int
+) -> Iterator[tuple[Any, bool]]:
+    """The simulator's next ``n_samples`` samples, each with whether it opens 0-based cycle
+    ``request_cycle``: the sample at which a bench gives the adaptive detector its request."""
+    cycles = -1
+    for _ in range(n_samples):
+        s = sim.step()
+        if s.cycle_start:
+            cycles += 1
+        yield s, bool(s.cycle_start) and cycles == request_cycle
 
 
 # -- fan-out and files -----------------------------------------------------------------------

@@ -38,6 +38,7 @@ from bench.common import (
     fan_out,
     pyplot,
     run_metadata,
+    samples_with_request,
     save_figure,
     simulation_parser,
     utc_now,
@@ -193,18 +194,12 @@ def run_case(
     dets = {m: Detector(n, params) for m in MODES}
     trips = {m: FirstTrips(n, ramp.start_time) for m in MODES}
     duration = ramp.start_time + ramp.max_force / ramp.rate + TAIL_S
-    cycles = -1
     basic_step = dets["basic"].step_values
     adapt_step = dets["adaptive"].step_values
     fb, fa = trips["basic"], trips["adaptive"]
     # the applied Coll_bias (floor and guard included) when the ramp starts
     bias_at_ramp: dict[str, list[float]] = {}
-    for _ in range(round(duration * rate_hz)):
-        s = sim.step()
-        request = False
-        if s.cycle_start:
-            cycles += 1
-            request = cycles == REQUEST_CYCLE
+    for s, request in samples_with_request(sim, round(duration * rate_hz), REQUEST_CYCLE):
         db = basic_step(s.t, s.i, s.idm, False, s.cycle_start)
         da = adapt_step(s.t, s.i, s.idm, request, s.cycle_start)
         fb.update(s.t, s.contact_force, db.collision, db.motion)

@@ -67,6 +67,7 @@ from bench.common import (
     fan_out,
     pyplot,
     run_metadata,
+    samples_with_request,
     save_figure,
     simulation_parser,
     trip_decision,
@@ -356,7 +357,6 @@ def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) 
     basic, adaptive = watches["basic"], watches["adaptive"]
     drift: list[list[float]] = []
     contact_samples = 0
-    cycles = -1
     request_t: float | None = None
     n_samples = round(spec.duration_s * spec.rate_hz)
     next_partial = 600.0
@@ -383,14 +383,10 @@ def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) 
             "modes": modes,
         }
 
-    for _ in range(n_samples):
-        s = sim.step()
+    for s, request in samples_with_request(sim, n_samples, REQUEST_CYCLE):
         t = s.t
-        request = False
-        if s.cycle_start:
-            cycles += 1
-            if cycles == REQUEST_CYCLE:
-                request, request_t = True, t
+        if request:
+            request_t = t
         db = basic.step(t, s, False)
         da = adaptive.step(t, s, request)
         if s.contact:
@@ -635,15 +631,10 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
     n = sim.n_joints
     warm = _Watch(n, params, spec, context=False)
     peak = [0.0] * n
-    cycles = -1
     request_t: float | None = None
-    for _ in range(round(spec.warm_s * spec.rate_hz)):
-        s = sim.step()
-        request = False
-        if s.cycle_start:
-            cycles += 1
-            if cycles == REQUEST_CYCLE:
-                request, request_t = True, s.t
+    for s, request in samples_with_request(sim, round(spec.warm_s * spec.rate_hz), REQUEST_CYCLE):
+        if request:
+            request_t = s.t
         d = warm.step(s.t, s, request)
         if not d.warming_up:
             for j, r in enumerate(d.residue):
@@ -682,23 +673,18 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
     cold_peak = [0.0] * n
     commissioned = False
     drift: list[list[float]] = []
-    cycles = -1
     relearn_t: float | None = None
     const_list = list(consts.values())
     const_cold = [consts["const_cold+0"], consts["const_cold+15"]]
     trace0 = watches["restored"].trace
     contact_samples = 0
-    for _ in range(round(spec.cold_s * spec.rate_hz)):
-        s = sim.step()
-        t, cs = s.t, s.cycle_start
-        if cs:
-            cycles += 1
-        decisions = {}
-        for m, w in watches.items():
-            request = m == "relearned" and cs and cycles == REQUEST_CYCLE
-            if request:
-                relearn_t = t
-            decisions[m] = w.step(t, s, request)
+    for s, at_request in samples_with_request(
+        sim, round(spec.cold_s * spec.rate_hz), REQUEST_CYCLE
+    ):
+        t = s.t
+        if at_request:
+            relearn_t = t
+        decisions = {m: w.step(t, s, m == "relearned" and at_request) for m, w in watches.items()}
         if s.contact:
             contact_samples += 1
         d = decisions["basic"]  # R is the same in every detector: one filter, the same input
