@@ -33,17 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bench.common import (
-    command_line,
-    fan_out,
-    pyplot,
-    run_metadata,
-    samples_with_request,
-    save_figure,
-    simulation_parser,
-    utc_now,
-    write_json,
-)
+from bench import common
 from vcs_edge.detector import Detector, DetectorParams
 
 MODES = ("basic", "adaptive")
@@ -199,7 +189,7 @@ def run_case(
     fb, fa = trips["basic"], trips["adaptive"]
     # the applied Coll_bias (floor and guard included) when the ramp starts
     bias_at_ramp: dict[str, list[float]] = {}
-    for s, request in samples_with_request(sim, round(duration * rate_hz), REQUEST_CYCLE):
+    for s, request in common.samples_with_request(sim, round(duration * rate_hz), REQUEST_CYCLE):
         db = basic_step(s.t, s.i, s.idm, False, s.cycle_start)
         da = adapt_step(s.t, s.i, s.idm, request, s.cycle_start)
         fb.update(s.t, s.contact_force, db.collision, db.motion)
@@ -234,7 +224,7 @@ def _job(args: tuple[Case, int, float, float, DetectorParams]) -> dict[str, Any]
 
 
 def plot(result: dict[str, Any], png: Path, ramp_rate: float) -> None:
-    plt = pyplot()
+    plt = common.pyplot()
 
     summary = result["summary"]
     cases = [c for c in summary if c.endswith(f"@{ramp_rate:g}")]
@@ -262,7 +252,7 @@ def plot(result: dict[str, Any], png: Path, ramp_rate: float) -> None:
         f"trip ('–': no trip up to {result['ramp_max_n']:g} N)",
         fontsize=9,
     )
-    save_figure(fig, png, 110)
+    common.save_figure(fig, png, 110)
 
 
 def _fmt(v: float | None) -> str:
@@ -290,7 +280,7 @@ def table(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = simulation_parser("bench.sensitivity", __doc__, OUT)
+    parser = common.simulation_parser("bench.sensitivity", __doc__, OUT)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument(
         "--ramp-rates",
@@ -313,12 +303,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         rates = rates[:1]
     jobs = [(c, s, args.rate, r, params) for r in rates for c in cases for s in seeds]
-    started, wall0 = utc_now(), time.perf_counter()
-    runs = fan_out(_job, jobs, args.workers)
+    started, wall0 = common.utc_now(), time.perf_counter()
+    runs = common.fan_out(_job, jobs, args.workers)
     wall = time.perf_counter() - wall0
     n_joints = len(runs[0]["modes"]["basic"]["force_n"])
     result: dict[str, Any] = {
-        **run_metadata(command_line("bench.sensitivity", argv), started, wall),
+        **common.run_metadata(common.command_line("bench.sensitivity", argv), started, wall),
         "rate_hz": args.rate,
         "ramp_rates_n_per_s": rates,
         "ramp_max_n": runs[0]["ramp"]["max_n"],
@@ -335,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sensitivity: {len(runs)} runs in {wall:.0f} s (median force at first trip, N)")
     print(table(result))
     if out is not None:
-        write_json(out, result)
+        common.write_json(out, result)
         print(f"wrote {out}")
     if png is not None:
         for r in rates:
