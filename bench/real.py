@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shlex
 import statistics
 import sys
 import tempfile
@@ -51,6 +50,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines.constant import filtered_residue
+from bench.common import command_line, parse_set, trip_decision, write_json
 from vcs_edge.detector import (
     DEFAULT,
     BatchResult,
@@ -58,7 +58,6 @@ from vcs_edge.detector import (
     Detector,
     DetectorParams,
     MotionState,
-    SensitivityState,
 )
 from vcs_edge.detector.events import EventMerger
 from vcs_edge.errors import VcsEdgeError
@@ -261,26 +260,17 @@ def constant_threshold(t: np.ndarray[Any, Any], measured: np.ndarray[Any, Any],
 def constant_run(t: np.ndarray[Any, Any], measured: np.ndarray[Any, Any],
                  model: np.ndarray[Any, Any], threshold: np.ndarray[Any, Any],
                  params: DetectorParams = DEFAULT, rearm_s: float = REARM_S) -> Run:
-    """The constant threshold on a log; its trips become events through replay's EventMerger
-    (fed Decisions that carry the trip vector; the detector-only fields are placeholders)."""
+    """The constant threshold on a log; its trips become events through replay's EventMerger."""
     residue = filtered_residue(t, measured, model, params)
     abs_r = np.abs(residue)
     trips = metrics.threshold_trips(abs_r, threshold, t, params.warmup_s)
-    n = abs_r.shape[1]
     thr = tuple(float(v) for v in threshold)
-    zeros = (0.0,) * n
-    steady = (MotionState.STEADY,) * n
     merger = EventMerger(rearm_s)
     events: list[CollisionEvent] = []
-    for k in range(len(t)):
-        collision = tuple(bool(v) for v in trips[k])
-        res = tuple(float(v) for v in residue[k])
-        decision = Decision(
-            t=float(t[k]), collision=collision, residue=res, s_coll=thr, s_ident=thr,
-            m_err=zeros, coll_bias=zeros, motion=steady, sensitivity=SensitivityState.IDLE,
-            bias_generation=0, warming_up=bool(t[k] < params.warmup_s),
-        )
+    for k in np.flatnonzero(trips.any(axis=1)):  # a sample without a trip opens no event
+        decision = trip_decision(float(t[k]), [bool(v) for v in trips[k]])
         if merger.feed(decision):
+            res = tuple(float(v) for v in residue[k])
             events.append(CollisionEvent(t=decision.t, joints=decision.joints, residue=res,
                                          threshold=thr))
     return Run(events, np.asarray(t), abs_r, np.broadcast_to(threshold, abs_r.shape), trips)
@@ -533,19 +523,6 @@ def write_figures(runs: dict[str, dict[str, Run]], inputs: Inputs, fig_dir: Path
 # --- command line ------------------------------------------------------------------------------
 
 
-def _parse_set(items: Sequence[str]) -> dict[str, Any]:
-    """KEY=VALUE pairs; VALUE is read as YAML (numbers, lists, true/false, null)."""
-    import yaml
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
-
 def _labels_for(csv: Path) -> Path | None:
     path = csv.with_name(csv.name.removesuffix(".csv") + ".labels.json")
     return path if path.exists() else None
@@ -599,7 +576,7 @@ def _inputs(args: argparse.Namespace) -> Inputs | None:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        params = DEFAULT.updated(_parse_set(args.set))
+        params = DEFAULT.updated(parse_set(args.set))
         inputs = _inputs(args)
     except (VcsEdgeError, ValueError, FileNotFoundError) as exc:
         print(f"bench.real: {exc}", file=sys.stderr)
@@ -639,8 +616,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               + (f" and {summary}" if args.summary_png else ""))
     if args.json:
         doc = {
-            "command": "python -m bench.real " + shlex.join(sys.argv[1:] if argv is None
-                                                            else list(argv)),
+            "command": command_line("bench.real", argv),
             "date": datetime.now(UTC).strftime("%Y-%m-%d"),
             "free": inputs.free.name,
             "collision": inputs.collision.name,
@@ -651,8 +627,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "params": params.as_dict(),
             "methods": results,
         }
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+        write_json(args.json, doc)
     return 0
 
 

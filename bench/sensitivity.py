@@ -24,21 +24,16 @@ The full run writes ``bench/results/sensitivity.json`` and ``docs/img/sensitivit
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
-import os
-import shlex
 import statistics
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from bench import common
 from vcs_edge.detector import Detector, DetectorParams
 
 MODES = ("basic", "adaptive")
@@ -48,7 +43,6 @@ RAMP_CYCLE = 4
 """The ramp starts in this 0-based cycle: after the request cycle and three learning cycles."""
 TAIL_S = 0.5
 """Simulated seconds after the ramp reaches its plateau."""
-CONFIG = Path("configs/ns12.yaml")
 OUT = Path("bench/results/sensitivity.json")
 IMG = Path("docs/img/sensitivity-force.png")
 
@@ -190,18 +184,12 @@ def run_case(
     dets = {m: Detector(n, params) for m in MODES}
     trips = {m: FirstTrips(n, ramp.start_time) for m in MODES}
     duration = ramp.start_time + ramp.max_force / ramp.rate + TAIL_S
-    cycles = -1
     basic_step = dets["basic"].step_values
     adapt_step = dets["adaptive"].step_values
     fb, fa = trips["basic"], trips["adaptive"]
     # the applied Coll_bias (floor and guard included) when the ramp starts
     bias_at_ramp: dict[str, list[float]] = {}
-    for _ in range(round(duration * rate_hz)):
-        s = sim.step()
-        request = False
-        if s.cycle_start:
-            cycles += 1
-            request = cycles == REQUEST_CYCLE
+    for s, request in common.samples_with_request(sim, round(duration * rate_hz), REQUEST_CYCLE):
         db = basic_step(s.t, s.i, s.idm, False, s.cycle_start)
         da = adapt_step(s.t, s.i, s.idm, request, s.cycle_start)
         fb.update(s.t, s.contact_force, db.collision, db.motion)
@@ -236,10 +224,7 @@ def _job(args: tuple[Case, int, float, float, DetectorParams]) -> dict[str, Any]
 
 
 def plot(result: dict[str, Any], png: Path, ramp_rate: float) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     summary = result["summary"]
     cases = [c for c in summary if c.endswith(f"@{ramp_rate:g}")]
@@ -267,10 +252,7 @@ def plot(result: dict[str, Any], png: Path, ramp_rate: float) -> None:
         f"trip ('–': no trip up to {result['ramp_max_n']:g} N)",
         fontsize=9,
     )
-    fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    common.save_figure(fig, png, 110)
 
 
 def _fmt(v: float | None) -> str:
@@ -298,22 +280,13 @@ def table(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m bench.sensitivity",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--quick", action="store_true", help="CI smoke test (< 20 s)")
+    parser = common.simulation_parser("bench.sensitivity", __doc__, OUT)
     parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz")
     parser.add_argument(
         "--ramp-rates",
         default="200,1000",
         help="force ramp slopes, N/s, comma-separated (200: the preset's quasi-static push)",
     )
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--config", type=Path, default=CONFIG, help="robot YAML (detector)")
-    parser.add_argument("--out", type=Path, default=None, help=f"JSON result (full: {OUT})")
     parser.add_argument(
         "--plot", type=Path, default=None, help=f"figure, one per ramp rate (full: {IMG})"
     )
@@ -330,21 +303,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         rates = rates[:1]
     jobs = [(c, s, args.rate, r, params) for r in rates for c in cases for s in seeds]
-    started = datetime.now(UTC)
-    wall0 = time.perf_counter()
-    if args.workers <= 1:
-        runs = [_job(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(min(args.workers, len(jobs))) as pool:
-            runs = list(pool.map(_job, jobs))
+    started, wall0 = common.utc_now(), time.perf_counter()
+    runs = common.fan_out(_job, jobs, args.workers)
     wall = time.perf_counter() - wall0
     n_joints = len(runs[0]["modes"]["basic"]["force_n"])
     result: dict[str, Any] = {
-        "command": "python -m bench.sensitivity "
-        + shlex.join(sys.argv[1:] if argv is None else argv),
-        "date_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "machine": {"cpus": os.cpu_count(), "load_avg_at_end": list(os.getloadavg())},
-        "wall_s": round(wall, 1),
+        **common.run_metadata(common.command_line("bench.sensitivity", argv), started, wall),
         "rate_hz": args.rate,
         "ramp_rates_n_per_s": rates,
         "ramp_max_n": runs[0]["ramp"]["max_n"],
@@ -361,8 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sensitivity: {len(runs)} runs in {wall:.0f} s (median force at first trip, N)")
     print(table(result))
     if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1) + "\n")
+        common.write_json(out, result)
         print(f"wrote {out}")
     if png is not None:
         for r in rates:

@@ -52,21 +52,33 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import shlex
 import sys
+import tempfile
 import time
 from collections import deque
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from bench.common import (
+    command_line,
+    fan_out,
+    pyplot,
+    run_metadata,
+    samples_with_request,
+    save_figure,
+    simulation_parser,
+    trip_decision,
+    utc_now,
+    write_json,
+)
+from vcs_edge.daemon.store import StateStore
 from vcs_edge.detector import Detector, DetectorParams
+from vcs_edge.detector.events import EventMerger
 from vcs_edge.detector.motion import MOVING
-from vcs_edge.detector.values import DetectorState
+from vcs_edge.detector.values import Decision, DetectorState
 
 MODES = ("basic", "adaptive")
 REARM_S = 0.5
@@ -80,7 +92,6 @@ CONTEXT_EVERY_S = 0.01
 """Subsampling of that context (one row per 10 ms)."""
 MAX_CONTEXTS = 10
 """Per run and mode: the first this-many stops keep their context."""
-CONFIG = Path("configs/ns12.yaml")
 OUT = Path("bench/results/soak.json")
 IMG_BIAS = Path("docs/img/soak-coll-bias.png")
 IMG_MARGIN = Path("docs/img/soak-margin.png")
@@ -155,9 +166,8 @@ class StopCounter:
     ``rearm_s``; it gathers the joints of every trip until ``rearm_s`` passes without one."""
 
     def __init__(self, rearm_s: float = REARM_S) -> None:
-        self.rearm_s = rearm_s
         self.stops: list[dict[str, Any]] = []
-        self._last_trip = -math.inf
+        self._merger = EventMerger(rearm_s)
 
     def update(self, t: float, collision: Sequence[bool]) -> bool:
         """One sample; True if a new stop starts at it. Call it only for samples with a trip
@@ -165,7 +175,7 @@ class StopCounter:
         if True not in collision:
             return False
         joints = [j + 1 for j, c in enumerate(collision) if c]
-        new = t - self._last_trip >= self.rearm_s
+        new = self._merger.feed(trip_decision(t, collision))
         if new:
             self.stops.append(
                 {"t": t, "first_joints": joints, "joints": joints, "last_trip_t": t, "trips": 1}
@@ -175,7 +185,6 @@ class StopCounter:
             stop["joints"] = sorted(set(stop["joints"]) | set(joints))
             stop["last_trip_t"] = t
             stop["trips"] += 1
-        self._last_trip = t
         return new
 
     @property
@@ -300,135 +309,102 @@ class _ContextRecorder:
 # -- one run --------------------------------------------------------------------------------
 
 
+class _Watch:
+    """One detector of a run and what the soak keeps of it: its false stops (with their
+    context, if asked) and its trace."""
+
+    def __init__(self, n: int, params: DetectorParams, spec: Any, context: bool = True) -> None:
+        self.det = Detector(n, params)
+        self.counter = StopCounter(REARM_S)
+        self.trace = Trace(n, spec.trace_every_s)
+        self.context = _ContextRecorder(spec.rate_hz) if context else None
+        self._step = self.det.step_values
+
+    def step(self, t: float, s: Any, request: bool) -> Decision:
+        d = self._step(t, s.i, s.idm, request, s.cycle_start)
+        ctx = self.context
+        if ctx is not None:
+            ctx.push(d)
+        if True in d.collision and self.counter.update(t, d.collision) and ctx is not None:
+            ctx.start(self.counter.stops[-1])
+        if not d.warming_up:
+            self.trace.observe(d.residue, d.s_coll, d.motion)
+        return d
+
+    def record(self, t: float, d: Decision) -> None:
+        """Close the trace interval at ``d`` (the learned Coll_ident from the detector's state)."""
+        self.trace.record(t, d.coll_bias, [j.coll_ident for j in self.det.export_state().joints])
+
+    def stops(self, limit: int | None = None) -> list[dict[str, Any]]:
+        """The false stops as JSON (the context recorder's working keys left out)."""
+        return [
+            {k: v for k, v in st.items() if not k.startswith("_")}
+            for st in self.counter.stops[:limit]
+        ]
+
+
 def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) -> dict[str, Any]:
     """Stream one run through both detectors; returns its JSON-ready result."""
     from vcs_edge.sim import Simulation
 
     wall0 = time.perf_counter()
     sim = Simulation.from_scenario(
-        spec.scenario,
-        seed=spec.seed,
-        rate_hz=spec.rate_hz,
-        payload_error_pct=spec.payload_error_pct,
-        model_seed=spec.model_seed,
-        arm=spec.arm,
+        spec.scenario, seed=spec.seed, rate_hz=spec.rate_hz,
+        payload_error_pct=spec.payload_error_pct, model_seed=spec.model_seed, arm=spec.arm,
     )
-    n = sim.n_joints
     thermal = sim.config.effects.thermal
-    dets = {m: Detector(n, params) for m in MODES}
-    counters = {m: StopCounter(REARM_S) for m in MODES}
-    traces = {m: Trace(n, spec.trace_every_s) for m in MODES}
-    contexts = {m: _ContextRecorder(spec.rate_hz) for m in MODES}
+    watches = {m: _Watch(sim.n_joints, params, spec) for m in MODES}
+    basic, adaptive = watches["basic"], watches["adaptive"]
     drift: list[list[float]] = []
     contact_samples = 0
-    cycles = -1
     request_t: float | None = None
     n_samples = round(spec.duration_s * spec.rate_hz)
-    step = sim.step
-    basic_step = dets["basic"].step_values
-    adapt_step = dets["adaptive"].step_values
-    cb, ca = counters["basic"], counters["adaptive"]
-    tb, ta = traces["basic"], traces["adaptive"]
-    xb, xa = contexts["basic"], contexts["adaptive"]
     next_partial = 600.0
-    for _ in range(n_samples):
-        s = step()
+
+    def result(sim_s: float, complete: bool) -> dict[str, Any]:
+        modes = {
+            mode: {
+                "false_stops": w.counter.count,
+                "stops": w.stops(),
+                "final_state": w.det.export_state().as_dict(),
+                "counters": asdict(w.det.counters),
+                "trace": w.trace.as_dict(),
+            }
+            for mode, w in watches.items()
+        }
+        return {
+            "spec": asdict(spec),
+            "complete": complete,
+            "sim_s": round(sim_s, 3),
+            "wall_s": round(time.perf_counter() - wall0, 2),
+            "request_t": request_t,
+            "contact_samples": contact_samples,
+            "drift": {"columns": ["t", "coulomb_factor", "viscous_factor"], "rows": drift},
+            "modes": modes,
+        }
+
+    for s, request in samples_with_request(sim, n_samples, REQUEST_CYCLE):
         t = s.t
-        cs = s.cycle_start
-        request = False
-        if cs:
-            cycles += 1
-            if cycles == REQUEST_CYCLE:
-                request = True
-                request_t = t
-        db = basic_step(t, s.i, s.idm, False, cs)
-        da = adapt_step(t, s.i, s.idm, request, cs)
+        if request:
+            request_t = t
+        db = basic.step(t, s, False)
+        da = adaptive.step(t, s, request)
         if s.contact:
             contact_samples += 1  # the soak is collision-free: must stay 0
-        xb.push(db)
-        xa.push(da)
-        if True in db.collision and cb.update(t, db.collision):
-            xb.start(cb.stops[-1])
-        if True in da.collision and ca.update(t, da.collision):
-            xa.start(ca.stops[-1])
-        if not db.warming_up:
-            tb.observe(db.residue, db.s_coll, db.motion)
-            ta.observe(da.residue, da.s_coll, da.motion)
-        if t >= tb.next_t:
-            for mode, d, tr in (("basic", db, tb), ("adaptive", da, ta)):
-                state = dets[mode].export_state()
-                tr.record(t, d.coll_bias, [j.coll_ident for j in state.joints])
+        if t >= basic.trace.next_t:
+            basic.record(t, db)
+            adaptive.record(t, da)
             drift.append([round(t, 3), *(round(f, 5) for f in thermal.factors(t))])
             if partial is not None and t >= next_partial:
                 next_partial += 600.0
-                snapshot = _run_result(
-                    spec,
-                    dets,
-                    counters,
-                    traces,
-                    drift,
-                    contact_samples,
-                    request_t,
-                    sim_s=t,
-                    wall0=wall0,
-                    complete=False,
-                )
-                _write_json(partial, snapshot)
-    for x in contexts.values():
-        x.finish()
-    result = _run_result(
-        spec,
-        dets,
-        counters,
-        traces,
-        drift,
-        contact_samples,
-        request_t,
-        sim_s=n_samples / spec.rate_hz,
-        wall0=wall0,
-        complete=True,
-    )
+                write_json(partial, result(t, complete=False), compact=True)
+    for w in watches.values():
+        assert w.context is not None
+        w.context.finish()
+    out = result(n_samples / spec.rate_hz, complete=True)
     if partial is not None:
-        _write_json(partial, result)
-    return result
-
-
-def _run_result(
-    spec: RunSpec,
-    dets: dict[str, Detector],
-    counters: dict[str, StopCounter],
-    traces: dict[str, Trace],
-    drift: list[list[float]],
-    contact_samples: int,
-    request_t: float | None,
-    *,
-    sim_s: float,
-    wall0: float,
-    complete: bool,
-) -> dict[str, Any]:
-    modes: dict[str, Any] = {}
-    for mode in MODES:
-        det = dets[mode]
-        stops = [
-            {k: v for k, v in s.items() if not k.startswith("_")} for s in counters[mode].stops
-        ]
-        modes[mode] = {
-            "false_stops": len(stops),
-            "stops": stops,
-            "final_state": det.export_state().as_dict(),
-            "counters": asdict(det.counters),
-            "trace": traces[mode].as_dict(),
-        }
-    return {
-        "spec": asdict(spec),
-        "complete": complete,
-        "sim_s": round(sim_s, 3),
-        "wall_s": round(time.perf_counter() - wall0, 2),
-        "request_t": request_t,
-        "contact_samples": contact_samples,
-        "drift": {"columns": ["t", "coulomb_factor", "viscous_factor"], "rows": drift},
-        "modes": modes,
-    }
+        write_json(partial, out, compact=True)
+    return out
 
 
 def _job(args: tuple[RunSpec, DetectorParams, str | None]) -> dict[str, Any]:
@@ -617,27 +593,20 @@ def plan_restart(
     """The soak's robots (``plan_runs``: payload ±10 %, model draws, noise seeds) for a restart."""
     return [
         RestartSpec(
-            run_id=s.run_id,
-            seed=s.seed,
-            payload_error_pct=s.payload_error_pct,
-            model_seed=s.model_seed,
-            warm_s=warm_s,
-            cold_s=cold_s,
-            rate_hz=rate_hz,
-            trace_every_s=trace_every_s,
-            commission_s=commission_s,
-            seed_b=s.seed + B_SEED_OFFSET,
-            arm=arm,
+            s.run_id, s.seed, s.payload_error_pct, s.model_seed, warm_s, cold_s, rate_hz,
+            trace_every_s, commission_s=commission_s, seed_b=s.seed + B_SEED_OFFSET, arm=arm,
         )
         for s in plan_runs(1.0, runs, rate_hz, trace_every_s, seed0, arm)
     ]
 
 
 def store_round_trip(state: DetectorState) -> DetectorState:
-    """The daemon store's way to disk and back (``store.py``: ``as_dict`` in a JSON document,
-    ``json.dumps(indent=1, sort_keys=True)``, ``from_dict``)."""
-    doc = json.dumps({"format": 1, "state": state.as_dict()}, indent=1, sort_keys=True)
-    return DetectorState.from_dict(json.loads(doc)["state"])
+    """The daemon's way to disk and back: its ``StateStore`` saves the state as profile 0 and
+    loads it again, as at a shutdown and the next start (no bound on the bias: bench's own)."""
+    with tempfile.TemporaryDirectory(prefix="vcs-soak-") as tmp:
+        store = StateStore(Path(tmp), "bench.soak", len(state.joints), math.inf)
+        store.save(0, state, wall_time=0.0)
+        return store.load(1).states[0]
 
 
 RESTART_DETECTORS = ("restored", "basic", "relearned")
@@ -660,55 +629,41 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
         spec.scenario, seed=spec.seed, warm_start=spec.warm_start_s, **common
     )
     n = sim.n_joints
-    det_a = Detector(n, params)
-    counter_a = StopCounter(REARM_S)
-    trace_a = Trace(n, spec.trace_every_s)
+    warm = _Watch(n, params, spec, context=False)
     peak = [0.0] * n
-    cycles = -1
     request_t: float | None = None
-    step, det_step = sim.step, det_a.step_values
-    for _ in range(round(spec.warm_s * spec.rate_hz)):
-        s = step()
-        request = False
-        if s.cycle_start:
-            cycles += 1
-            if cycles == REQUEST_CYCLE:
-                request, request_t = True, s.t
-        d = det_step(s.t, s.i, s.idm, request, s.cycle_start)
-        if True in d.collision:
-            counter_a.update(s.t, d.collision)
+    for s, request in samples_with_request(sim, round(spec.warm_s * spec.rate_hz), REQUEST_CYCLE):
+        if request:
+            request_t = s.t
+        d = warm.step(s.t, s, request)
         if not d.warming_up:
-            trace_a.observe(d.residue, d.s_coll, d.motion)
             for j, r in enumerate(d.residue):
                 if abs(r) > peak[j]:
                     peak[j] = abs(r)
-        if s.t >= trace_a.next_t:
-            trace_a.record(s.t, d.coll_bias, [j.coll_ident for j in det_a.export_state().joints])
-    exported = det_a.export_state()
+        if s.t >= warm.trace.next_t:
+            warm.record(s.t, d)
+    exported = warm.det.export_state()
     saved = store_round_trip(exported)
     warm_thr = constant_thresholds(peak)
     phase_a = {
         "sim_s": round(spec.warm_s, 3),
         "request_t": request_t,
-        "false_stops": counter_a.count,
-        "stops": counter_a.stops[:MAX_CONTEXTS],
+        "false_stops": warm.counter.count,
+        "stops": warm.counter.stops[:MAX_CONTEXTS],
         "peak_abs_r": [round(v, 5) for v in peak],
         "thresholds": {k: [round(v, 5) for v in thr] for k, thr in warm_thr.items()},
         "saved_state": saved.as_dict(),
         "round_trip_exact": saved == exported,
         "m_err_at_end": [round(v, 5) for v in d.m_err],
-        "trace": trace_a.as_dict(),
+        "trace": warm.trace.as_dict(),
         "drift_factors_at_end": list(sim.config.effects.thermal.factors(spec.warm_s)),
     }
 
     # phase B: the next shift from cold
     sim = Simulation.from_scenario(spec.scenario, seed=spec.seed_b, warm_start=0.0, **common)
     thermal = sim.config.effects.thermal
-    dets = {m: Detector(n, params) for m in RESTART_DETECTORS}
-    dets["restored"].restore_state(saved)  # the daemon at start (core.py)
-    counters = {m: StopCounter(REARM_S) for m in RESTART_DETECTORS}
-    traces = {m: Trace(n, spec.trace_every_s) for m in RESTART_DETECTORS}
-    contexts = {m: _ContextRecorder(spec.rate_hz) for m in RESTART_DETECTORS}
+    watches = {m: _Watch(n, params, spec) for m in RESTART_DETECTORS}
+    watches["restored"].det.restore_state(saved)  # the daemon at start (core.py)
     consts = {
         "const_warm+0": ConstantMonitor(warm_thr["+0"], spec.trace_every_s),
         "const_warm+15": ConstantMonitor(warm_thr["+15"], spec.trace_every_s),
@@ -718,31 +673,18 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
     cold_peak = [0.0] * n
     commissioned = False
     drift: list[list[float]] = []
-    cycles = -1
     relearn_t: float | None = None
-    step = sim.step
-    steps = [(m, dets[m].step_values, counters[m], traces[m], contexts[m]) for m in dets]
     const_list = list(consts.values())
     const_cold = [consts["const_cold+0"], consts["const_cold+15"]]
-    trace0 = traces["restored"]
+    trace0 = watches["restored"].trace
     contact_samples = 0
-    for _ in range(round(spec.cold_s * spec.rate_hz)):
-        s = step()
-        t, cs = s.t, s.cycle_start
-        if cs:
-            cycles += 1
-        decisions = {}
-        for m, fn, counter, trace, ctx in steps:
-            request = m == "relearned" and cs and cycles == REQUEST_CYCLE
-            if request:
-                relearn_t = t
-            d = fn(t, s.i, s.idm, request, cs)
-            decisions[m] = d
-            ctx.push(d)
-            if True in d.collision and counter.update(t, d.collision):
-                ctx.start(counter.stops[-1])
-            if not d.warming_up:
-                trace.observe(d.residue, d.s_coll, d.motion)
+    for s, at_request in samples_with_request(
+        sim, round(spec.cold_s * spec.rate_hz), REQUEST_CYCLE
+    ):
+        t = s.t
+        if at_request:
+            relearn_t = t
+        decisions = {m: w.step(t, s, m == "relearned" and at_request) for m, w in watches.items()}
         if s.contact:
             contact_samples += 1
         d = decisions["basic"]  # R is the same in every detector: one filter, the same input
@@ -761,10 +703,8 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
                     const_cold[0].set_threshold(cold_thr["+0"])
                     const_cold[1].set_threshold(cold_thr["+15"])
         if t >= trace0.next_t:
-            for m, det in dets.items():
-                traces[m].record(
-                    t, decisions[m].coll_bias, [j.coll_ident for j in det.export_state().joints]
-                )
+            for m, w in watches.items():
+                w.record(t, decisions[m])
             for c in const_list:
                 c.record()
             drift.append(
@@ -774,19 +714,16 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
                     *(round(v, 5) for v in decisions["restored"].m_err),
                 ]
             )
-    for x in contexts.values():
-        x.finish()
     methods: dict[str, Any] = {}
-    for m, det in dets.items():
+    for m, w in watches.items():
+        assert w.context is not None
+        w.context.finish()
         methods[m] = {
-            "false_stops": counters[m].count,
-            "trip_samples": sum(st["trips"] for st in counters[m].stops),
-            "stops": [
-                {k: v for k, v in st.items() if not k.startswith("_")}
-                for st in counters[m].stops[: 2 * MAX_CONTEXTS]
-            ],
-            "final_state": det.export_state().as_dict(),
-            "trace": traces[m].as_dict(),
+            "false_stops": w.counter.count,
+            "trip_samples": sum(st["trips"] for st in w.counter.stops),
+            "stops": w.stops(2 * MAX_CONTEXTS),
+            "final_state": w.det.export_state().as_dict(),
+            "trace": w.trace.as_dict(),
         }
     for name, c in consts.items():
         methods[name] = c.as_dict()
@@ -868,10 +805,7 @@ def restart_summary_table(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def plot_restart(result: dict[str, Any], png: Path) -> None:
     """One panel per robot: phase B's closest approach (max over joints, per trace interval)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     runs = result["runs"]
     cols = 2 if len(runs) > 1 else 1
@@ -918,10 +852,7 @@ def plot_restart(result: dict[str, Any], png: Path) -> None:
         f"{runs[0]['spec']['commission_s'] / 60:g} min on)",
         fontsize=10,
     )
-    fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, png, 110)
 
 
 def _restart_summary(result: dict[str, Any]) -> str:
@@ -972,31 +903,14 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
     if args.only:
         wanted = set(args.only.split(","))
         specs = [s for s in specs if s.run_id in wanted]
-    started = datetime.now(UTC)
-    wall0 = time.perf_counter()
-    jobs = [(s, params) for s in specs]
-    if args.workers <= 1 or len(jobs) == 1:
-        runs = [_restart_job(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(min(args.workers, len(jobs))) as pool:
-            runs = list(pool.map(_restart_job, jobs))
-    wall = time.perf_counter() - wall0
+    started, wall0 = utc_now(), time.perf_counter()
+    runs = fan_out(_restart_job, [(s, params) for s in specs], args.workers)
     result: dict[str, Any] = {
-        "command": command,
-        "note": args.note,
-        "date_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "machine": {"cpus": os.cpu_count(), "load_avg_at_end": list(os.getloadavg())},
-        "wall_s": round(wall, 1),
-        "workers": args.workers,
-        "rate_hz": args.rate,
-        "rearm_s": REARM_S,
-        "request_cycle": REQUEST_CYCLE,
+        **_head(args, command, started, time.perf_counter() - wall0),
         "warm_s": specs[0].warm_s,
         "cold_s": specs[0].cold_s,
         "warm_start_s": specs[0].warm_start_s,
-        "arm": args.robot,
-        "detector_config": str(args.config),
-        "detector_params": params.as_dict(),
+        **_tail(args, params),
         "seeds": {s.run_id: {"a": s.seed, "b": s.seed_b, "model": s.model_seed} for s in specs},
         "table": restart_summary_table(runs),
         "runs": runs,
@@ -1015,7 +929,7 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
     out = args.out if args.out is not None or args.quick else named(RESTART_OUT, args.robot)
     plot_dir = args.plot_dir if args.plot_dir is not None or args.quick else IMG_RESTART.parent
     if out is not None:
-        _write_json(out, result)
+        write_json(out, result, compact=True)
         print(f"wrote {out}")
     if plot_dir is not None:
         img = named(IMG_RESTART, args.robot).name
@@ -1031,11 +945,24 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
 # -- output ---------------------------------------------------------------------------------
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, separators=(",", ":")) + "\n")
-    tmp.replace(path)
+def _head(args: argparse.Namespace, command: str, started: Any, wall: float) -> dict[str, Any]:
+    """The result's first keys, the soak's and the restart's alike."""
+    return {
+        **run_metadata(command, started, wall),
+        "note": args.note,
+        "workers": args.workers,
+        "rate_hz": args.rate,
+        "rearm_s": REARM_S,
+        "request_cycle": REQUEST_CYCLE,
+    }
+
+
+def _tail(args: argparse.Namespace, params: DetectorParams) -> dict[str, Any]:
+    return {
+        "arm": args.robot,
+        "detector_config": str(args.config),
+        "detector_params": params.as_dict(),
+    }
 
 
 def _run_title(mode: str, spec: dict[str, Any]) -> str:
@@ -1048,10 +975,7 @@ def _run_title(mode: str, spec: dict[str, Any]) -> str:
 def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
     """Two figures, one column per run: the adaptive Coll_bias (applied, solid; the learned
     Coll_ident, dashed; the friction warm-up, grey) and, per mode, the closest approach."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     runs = result["runs"]
     n = len(runs)
@@ -1084,10 +1008,7 @@ def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
         "axis: Coulomb friction factor of the warm-up)",
         fontsize=9,
     )
-    fig.tight_layout()
-    bias_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(bias_png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, bias_png, 110)
 
     fig, axes = plt.subplots(
         len(MODES),
@@ -1120,9 +1041,7 @@ def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
         f"{runs[0]['spec']['trace_every_s']:g} s interval (1 = threshold; red: false stops)",
         fontsize=9,
     )
-    fig.tight_layout()
-    fig.savefig(margin_png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, margin_png, 110)
 
 
 def _summary(result: dict[str, Any]) -> str:
@@ -1149,26 +1068,17 @@ def _summary(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m bench.soak",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--quick", action="store_true", help="CI smoke test (< 20 s)")
+    parser = simulation_parser("bench.soak", __doc__, OUT)
     parser.add_argument("--hours", type=float, default=10.0, help="simulated hours in total")
     parser.add_argument("--runs", type=int, default=4, help="independent runs (cold starts)")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz")
     parser.add_argument("--trace-every", type=float, default=30.0, help="trace period, s")
     parser.add_argument("--seed", type=int, default=1, help="noise seed of the first run")
-    parser.add_argument("--config", type=Path, default=CONFIG, help="robot YAML (detector)")
     parser.add_argument(
         "--robot",
         default="ns12",
         help="simulated arm: ns12 (default), puma560 or cobot6 (the real-calibrated cobot); "
         "another arm's results and figures carry its name",
     )
-    parser.add_argument("--out", type=Path, default=None, help=f"JSON result (full: {OUT})")
     parser.add_argument(
         "--plot-dir", type=Path, default=None, help="directory of the figures (full: docs/img)"
     )
@@ -1215,7 +1125,7 @@ def main(argv: list[str] | None = None) -> int:
     args.robot = arm_spec(args.robot).name  # a one-line ConfigError for an unknown arm
     if args.robot != "ns12" and args.soak_result == OUT:
         args.soak_result = named(OUT, args.robot)
-    command = "python -m bench.soak " + shlex.join(sys.argv[1:] if argv is None else argv)
+    command = command_line("bench.soak", argv)
 
     if args.replot is not None:
         done = json.loads(args.replot.read_text())
@@ -1257,35 +1167,20 @@ def main(argv: list[str] | None = None) -> int:
         args.rate = specs[0].rate_hz
     else:
         jobs = [(s, params, str(partial / f"{s.run_id}.json") if partial else None) for s in specs]
-        started = datetime.now(UTC)
-        wall0 = time.perf_counter()
-        if args.workers <= 1:
-            runs = [_job(j) for j in jobs]
-        else:
-            with ProcessPoolExecutor(min(args.workers, len(jobs))) as pool:
-                runs = list(pool.map(_job, jobs))
+        started, wall0 = utc_now(), time.perf_counter()
+        runs = fan_out(_job, jobs, args.workers)
         wall = time.perf_counter() - wall0
 
     result: dict[str, Any] = {
-        "command": command,
-        "note": args.note,
-        "date_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "machine": {"cpus": os.cpu_count(), "load_avg_at_end": list(os.getloadavg())},
-        "wall_s": round(wall, 1),
-        "workers": args.workers,
-        "rate_hz": args.rate,
-        "rearm_s": REARM_S,
-        "request_cycle": REQUEST_CYCLE,
-        "arm": args.robot,
-        "detector_config": str(args.config),
-        "detector_params": params.as_dict(),
+        **_head(args, command, started, wall),
+        **_tail(args, params),
         "seeds": [s.seed for s in specs],
         "merged": merge(runs),
         "runs": runs,
     }
     print(_summary(result))
     if out is not None:
-        _write_json(out, result)
+        write_json(out, result, compact=True)
         print(f"wrote {out}")
     if plot_dir is not None:
         plot(result, plot_dir / img_bias, plot_dir / img_margin)
