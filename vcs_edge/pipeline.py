@@ -25,15 +25,15 @@ from dataclasses import dataclass
 import can
 
 from vcs_edge.detector import Decision, Detector, DetectorParams, MotionState
-from vcs_edge.detector.events import EventMerger
+from vcs_edge.detector.merger import EventMerger
 from vcs_edge.frames import (
     Codec,
     FramePart,
     FrameRejected,
+    PairedSample,
     Pairer,
     PairingConfig,
     RejectReason,
-    Sample,
 )
 from vcs_edge.frames.timebase import TimeBase
 
@@ -47,7 +47,7 @@ class Step:
     this sample is the first armed one after start, a disarm or an input loss (the detector
     was restarted). Read-only by convention (not ``frozen``: one per control cycle)."""
 
-    sample: Sample
+    sample: PairedSample
     decision: Decision | None
     t: float
     armed: bool
@@ -173,7 +173,7 @@ class Pipeline:
             self.rejected_total += n
             self.last_reject = pairer.last_reject
 
-    def step(self, sample: Sample, rx: float | None = None) -> Step:
+    def step(self, sample: PairedSample, rx: float | None = None) -> Step:
         """Run one paired sample (also used by replays that pair elsewhere)."""
         cycles: int | None = None
         resyncs = self.pairer.resyncs
@@ -207,4 +207,4 @@ class Pipeline:
         return Step(sample, decision, t, True, edge)
 
 
-__all__ = ["EventMerger", "Pipeline", "Step"]  # EventMerger: the one merge rule (detector.events)
+__all__ = ["EventMerger", "Pipeline", "Step"]  # EventMerger: the one merge rule (detector.merger)

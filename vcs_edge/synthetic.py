@@ -40,7 +40,7 @@ class Collision:
 class SyntheticRun:
     t: np.ndarray
     measured: np.ndarray
-    model: np.ndarray
+    feedforward: np.ndarray
     cycle_start: np.ndarray
     collisions: tuple[Collision, ...]
     rate_hz: float
@@ -231,7 +231,7 @@ def make_run(
     return SyntheticRun(
         t=ts,
         measured=measured,
-        model=model_s,
+        feedforward=model_s,
         cycle_start=cycle_start,
         collisions=tuple(placed),
         rate_hz=rate_hz,

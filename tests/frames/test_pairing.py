@@ -19,10 +19,10 @@ from vcs_edge.frames import (
     CodecSpec,
     FramePart,
     FrameRejected,
+    PairedSample,
     Pairer,
     PairingConfig,
     RejectReason,
-    Sample,
     SignalRef,
     default_spec,
     load_database,
@@ -67,11 +67,11 @@ def at(part: FramePart, t: float) -> FramePart:
     return dataclasses.replace(part, t=t)
 
 
-def run(pairer: Pairer, parts: list[FramePart]) -> list[Sample]:
+def run(pairer: Pairer, parts: list[FramePart]) -> list[PairedSample]:
     return [s for p in parts if (s := pairer.push(p)) is not None]
 
 
-def assert_is_cycle(sample: Sample, k: int, n: int = 6) -> None:
+def assert_is_cycle(sample: PairedSample, k: int, n: int = 6) -> None:
     measured, feedforward = truth(k, n)
     assert sample.counter == k % 64
     assert sample.measured == pytest.approx(measured, abs=1e-9)
@@ -846,7 +846,7 @@ def test_window_mode_one_injected_frame_costs_at_most_one_cycle_and_never_a_faul
     assert len(genuine) >= n - 2  # at most one more carries the stray frame's values
 
 
-def truth_of_window(sample: Sample) -> tuple[float, ...]:
+def truth_of_window(sample: PairedSample) -> tuple[float, ...]:
     k = round((sample.t - 3 * SPACING) / PERIOD)  # t: the last frame of the burst
     return tuple(pytest.approx(v, abs=1e-9) for v in truth(k, 6)[0])  # type: ignore[misc]
 

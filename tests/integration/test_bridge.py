@@ -25,7 +25,7 @@ from vcs_edge.cli import main
 from vcs_edge.config import RobotConfig, load_config
 from vcs_edge.daemon.lockstep import LockStep
 from vcs_edge.frames import Command, CommandCode, DaemonState, StopFrame, StopReason
-from vcs_edge.sim import MotionState, Simulation
+from vcs_edge.sim import ArmState, Simulation
 from vcs_edge.sim.bridge import SimBridge
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -90,7 +90,7 @@ def test_bridge_against_the_daemon_stops_the_arm_after_contact(tmp_path: Path) -
         # The bridge braked the robot at the time it read the stop frame.
         assert sim.result.stop_t == pytest.approx(result.stop_frame_t)
         assert sim.result.detection_time == pytest.approx(result.detection_time_s)
-        assert sim.state in (MotionState.DRIVES_OFF, MotionState.BRAKED)
+        assert sim.state in (ArmState.DRIVES_OFF, ArmState.BRAKED)
         assert result.stop_data is not None and stop_crc_ok(result.stop_data)
         assert result.frames_sent == 4 * result.cycles and result.armed
         assert result.stops_rejected == 0 and result.send_errors == 0
@@ -127,9 +127,9 @@ def test_bridge_frames_carry_the_samples_counter_and_flags(tmp_path: Path) -> No
         for p in parts:
             slot = codec.layout.slots[p.slot]
             for j, value in zip(slot.measured_joints, p.measured, strict=True):
-                assert value == pytest.approx(sample.i[j], abs=0.0026)
+                assert value == pytest.approx(sample.measured[j], abs=0.0026)
             for j, value in zip(slot.feedforward_joints, p.feedforward, strict=True):
-                assert value == pytest.approx(sample.idm[j], abs=0.0026)
+                assert value == pytest.approx(sample.feedforward[j], abs=0.0026)
     assert samples[0].cycle_start
 
 
@@ -172,7 +172,7 @@ def test_bridge_ignores_bad_crc_and_repeats_and_brakes_on_the_first_valid_stop(
         assert bridge.receive(0.0) is None  # the first valid stop counts
         bridge.step()
     assert sim.result.stop_t == pytest.approx(11 / 250)
-    assert sim.state is MotionState.DRIVES_OFF
+    assert sim.state is ArmState.DRIVES_OFF
 
 
 def _run_cli(argv: list[str]) -> tuple[int, list[dict]]:

@@ -32,8 +32,8 @@ def hold(
 def arrays(samples: list[Any]) -> dict[str, np.ndarray]:
     return {
         "t": np.array([s.t for s in samples]),
-        "i": np.array([s.i for s in samples]),
-        "idm": np.array([s.idm for s in samples]),
+        "i": np.array([s.measured for s in samples]),
+        "idm": np.array([s.feedforward for s in samples]),
         "q": np.array([s.q for s in samples]),
         "qd": np.array([s.qd for s in samples]),
         "force": np.array([s.contact_force for s in samples]),

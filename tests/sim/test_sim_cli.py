@@ -123,8 +123,8 @@ def test_bad_input_raises_config_errors() -> None:
 def test_row_format_is_fixed_and_signs_of_zero_are_normalised() -> None:
     sample = SimSample(
         t=1.5,
-        i=(1.23456, -0.00001) + (0.0,) * 4,
-        idm=(0.0,) * 6,
+        measured=(1.23456, -0.00001) + (0.0,) * 4,
+        feedforward=(0.0,) * 6,
         cycle_start=True,
         contact=False,
         contact_force=0.0,

@@ -7,7 +7,7 @@ import pytest
 
 from tests.sim.helpers import arrays
 from vcs_edge.errors import ConfigError
-from vcs_edge.sim import SCENARIOS, MotionState, Simulation, build_config
+from vcs_edge.sim import SCENARIOS, ArmState, Simulation, build_config
 from vcs_edge.sim.scenarios import Fixture, default_duration, planned_contact, scenario
 
 # random-ptp has no short repeating cycle: tests/sim/test_sim_cobot6.py covers it
@@ -78,8 +78,9 @@ def test_same_seed_gives_identical_samples_and_another_seed_other_noise() -> Non
 
     a, b, c = run(3), run(3), run(4)
     assert a == b
-    assert [s.i for s in a] != [s.i for s in c]
-    assert [s.idm for s in a] == [s.idm for s in c]  # the noise seed leaves the model alone
+    assert [s.measured for s in a] != [s.measured for s in c]
+    # the noise seed leaves the model alone
+    assert [s.feedforward for s in a] == [s.feedforward for s in c]
 
 
 def _contact_then_stop(after: float, **overrides: object) -> tuple[Simulation, dict]:
@@ -102,7 +103,7 @@ def test_category_0_stop_cuts_the_drives_and_brakes_and_records_detection_time()
     assert r.detection_time == pytest.approx(r.stop_t - r.first_contact_t)
     assert 0.019 <= r.detection_time <= 0.023
     assert r.force_at_stop is not None and r.force_at_stop > 0.0
-    assert sim.state is MotionState.BRAKED
+    assert sim.state is ArmState.BRAKED
     after = a["t"] >= r.stop_t
     assert np.all(a["idm"][after] == 0.0)
     assert np.abs(a["qd"][a["t"] > r.stop_t + 0.3]).max() < 0.01  # standing on its brakes
@@ -117,14 +118,14 @@ def test_category_1_stop_decelerates_under_control_then_brakes() -> None:
     assert speed[0] > 0.3  # still moving when the stop starts...
     assert speed[-1] < 0.01  # ...and standing at the end
     assert np.any(a["idm"][after][:50] != 0.0)  # the drives stay on for the ramp
-    assert sim.state is MotionState.BRAKED
+    assert sim.state is ArmState.BRAKED
 
 
 def test_ignored_stop_is_recorded_but_the_robot_keeps_going() -> None:
     sim, a = _contact_then_stop(0.02, ignore_stop=True)
     r = sim.result
     assert r.stop_t is not None and r.detection_time is not None
-    assert sim.state is MotionState.RUNNING
+    assert sim.state is ArmState.RUNNING
     assert np.abs(a["qd"][a["t"] > r.stop_t + 0.1, 0]).max() > 0.3  # still moving
 
 
@@ -210,7 +211,7 @@ def test_a_stop_requested_from_another_thread_takes_effect_at_the_next_cycle() -
     sim.step()
     assert sim.result.stop_t == pytest.approx(t_request)
     assert sim.result.stop_reason == "bus stop frame"
-    assert sim.state is MotionState.DRIVES_OFF
+    assert sim.state is ArmState.DRIVES_OFF
 
 
 def test_overrides_take_command_line_words_and_check_their_range() -> None:

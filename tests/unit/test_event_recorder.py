@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from vcs_edge.daemon.events import EventRecorder, IoWorker
 from vcs_edge.detector import Decision, MotionState, SensitivityState
 from vcs_edge.eventfile import FLOAT_FIELDS, event_files, read_event
-from vcs_edge.frames.pairing import Sample
+from vcs_edge.frames.pairing import PairedSample
 from vcs_edge.pipeline import Step
 
 N = 3
@@ -38,7 +38,7 @@ def _step(k: int, floats: list[tuple[float, ...]], collision: tuple[bool, ...]) 
         bias_generation=1,
         warming_up=False,
     )
-    sample = Sample(t, k, measured, feedforward, True, False)
+    sample = PairedSample(t, k, measured, feedforward, True, False)
     return Step(sample, decision, t, True)
 
 

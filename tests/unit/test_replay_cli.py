@@ -32,7 +32,7 @@ def collision_csv(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float
     header = ["t", "i_1", "i_2", "idm_1", "idm_2", "cycle_start"]
     rows = [
         [f"{t:.6f}", *(f"{v:.4f}" for v in i), *(f"{v:.4f}" for v in m), str(int(c))]
-        for t, i, m, c in zip(run.t, run.measured, run.model, run.cycle_start, strict=True)
+        for t, i, m, c in zip(run.t, run.measured, run.feedforward, run.cycle_start, strict=True)
     ]
     write_csv(path, header, rows)
     return path, run.collisions[0].t0
@@ -150,8 +150,8 @@ def test_missing_time_column(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 
 def test_mismatched_counts(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write_csv(tmp_path / "x.csv", ["t", "a", "b", "c"], [["0", "1", "1", "1"]])
-    msg = _error(capsys, ["replay", str(path), "--measured", "a,b", "--model", "c"])
-    assert "2 measured columns but 1 model columns" in msg
+    msg = _error(capsys, ["replay", str(path), "--measured", "a,b", "--feedforward", "c"])
+    assert "2 measured columns but 1 feedforward columns" in msg
 
 
 def test_mismatched_scale_count(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -24,7 +24,7 @@ def run_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = make_run(rate_hz=250.0, duration_s=22.0, n_joints=2, seed=7)
     path = tmp_path_factory.mktemp("warn") / "run.csv"
     lines = ["t,i_1,i_2,idm_1,idm_2,cycle_start"]
-    for t, i, m, c in zip(run.t, run.measured, run.model, run.cycle_start, strict=True):
+    for t, i, m, c in zip(run.t, run.measured, run.feedforward, run.cycle_start, strict=True):
         lines.append(",".join([f"{t:.6f}", *(f"{v:.4f}" for v in (*i, *m)), str(int(c))]))
     path.write_text("\n".join(lines) + "\n")
     return path

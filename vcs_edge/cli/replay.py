@@ -40,10 +40,12 @@ def add_subparser(subparsers: Any) -> None:
                    help="read a .csv as python-can's CSV log (can-csv) instead of a table")
     p.add_argument("--time-column", default="t", metavar="NAME", help="time in s (default t)")
     p.add_argument("--measured", metavar="COL[,COL...]", help="measured current, one per joint")
-    p.add_argument("--model", metavar="COL[,COL...]", help="model/feedforward current columns")
+    p.add_argument(
+        "--feedforward", "--model", metavar="COL[,COL...]", help="feedforward current columns"
+    )
     p.add_argument("--measured-scale", metavar="S[,S...]", default="1",
                    help="per-joint factor to amperes, sign included (default 1)")
-    p.add_argument("--model-scale", metavar="S[,S...]", default="1")
+    p.add_argument("--feedforward-scale", "--model-scale", metavar="S[,S...]", default="1")
     p.add_argument("--cycle-column", metavar="NAME",
                    help="1 where a work cycle starts (default cycle_start if present)")
     p.add_argument("--adapt-at", type=float, metavar="SECONDS",
@@ -169,9 +171,9 @@ def _run_table(
     columns = Columns(
         time=args.time_column,
         measured=_names(args.measured),
-        model=_names(args.model),
+        feedforward=_names(args.feedforward),
         measured_scale=_floats("--measured-scale", args.measured_scale),
-        model_scale=_floats("--model-scale", args.model_scale),
+        feedforward_scale=_floats("--feedforward-scale", args.feedforward_scale),
         cycle=args.cycle_column,
     )
     header, handle = open_table(args.file)

@@ -175,19 +175,19 @@ class Detector:
     # --- public API ------------------------------------------------------------------------
     def step(self, sample: Sample) -> Decision:
         return self._step(
-            sample.t, sample.measured, sample.model, sample.adapt_request, sample.cycle_start
+            sample.t, sample.measured, sample.feedforward, sample.adapt_request, sample.cycle_start
         )
 
     def step_values(
         self,
         t: float,
         measured: Sequence[float],
-        model: Sequence[float],
+        feedforward: Sequence[float],
         adapt_request: bool = False,
         cycle_start: bool = False,
     ) -> Decision:
         """:meth:`step` without building a :class:`Sample` (the replay and daemon hot path)."""
-        return self._step(t, measured, model, adapt_request, cycle_start)
+        return self._step(t, measured, feedforward, adapt_request, cycle_start)
 
     def restart(self) -> None:
         """Restart the signal chain at the next sample (e.g. on arming); keeps what is learned."""
@@ -235,20 +235,20 @@ class Detector:
         self,
         t: npt.ArrayLike,
         measured: npt.ArrayLike,
-        model: npt.ArrayLike,
+        feedforward: npt.ArrayLike,
         adapt_request: npt.ArrayLike | None = None,
         cycle_start: npt.ArrayLike | None = None,
     ) -> BatchResult:
-        """Run recorded arrays (t: (N,), measured/model: (N, n)) through the same kernel."""
+        """Run recorded arrays (t: (N,), measured/feedforward: (N, n)) through the same kernel."""
         import numpy as np
 
         t_arr = np.asarray(t, dtype=float)
         i_arr = np.asarray(measured, dtype=float)
-        m_arr = np.asarray(model, dtype=float)
+        m_arr = np.asarray(feedforward, dtype=float)
         n = len(t_arr)
         if i_arr.shape != (n, self.n_joints) or m_arr.shape != (n, self.n_joints):
             raise ValueError(
-                f"expected measured and model of shape ({n}, {self.n_joints}), "
+                f"expected measured and feedforward of shape ({n}, {self.n_joints}), "
                 f"got {i_arr.shape} and {m_arr.shape}"
             )
         req = (
@@ -293,7 +293,7 @@ class Detector:
         self,
         t: float,
         measured_in: Sequence[float],
-        model_in: Sequence[float],
+        feedforward_in: Sequence[float],
         adapt_request: bool,
         cycle_start: bool,
     ) -> Decision:
@@ -302,16 +302,18 @@ class Detector:
         measured: list[float] = (
             measured_in if isinstance(measured_in, list) else list(measured_in)
         )
-        model: list[float] = model_in if isinstance(model_in, list) else list(model_in)
+        feedforward: list[float] = (
+            feedforward_in if isinstance(feedforward_in, list) else list(feedforward_in)
+        )
         # Bad input never enters the state.
-        if len(measured) != n or len(model) != n or not -math.inf < t < math.inf:
+        if len(measured) != n or len(feedforward) != n or not -math.inf < t < math.inf:
             return self._reject(t)
         # NaN fails both comparisons; inf and absurd values fail the bound.
         for j in range(n):
             v = measured[j]
             if not -MAX_ABS_CURRENT_A <= v <= MAX_ABS_CURRENT_A:
                 return self._reject(t)
-            v = model[j]
+            v = feedforward[j]
             if not -MAX_ABS_CURRENT_A <= v <= MAX_ABS_CURRENT_A:
                 return self._reject(t)
         t_last = self._t_last
@@ -330,9 +332,9 @@ class Detector:
                 joint = joints[j]
                 joint.reset_chain()
                 joint.filt_i.reset(measured[j])
-                joint.filt_m.reset(model[j])
+                joint.filt_m.reset(feedforward[j])
                 if joint.filt_r is not None:
-                    joint.filt_r.reset(measured[j] - model[j])
+                    joint.filt_r.reset(measured[j] - feedforward[j])
             self._warm_until = t + self._warmup_s
             dt = 0.0
             inv_dt = 0.0
@@ -394,11 +396,11 @@ class Detector:
                 r_c = fr.output if fr is not None else 0.0
             else:
                 i_f = fi.update(measured[j], gain)
-                m_f = fm.update(model[j], gain)
+                m_f = fm.update(feedforward[j], gain)
                 # the change test's residue on its own low-pass (D16); LPF(I) − LPF(I_DM) =
                 # LPF(I − I_DM), the filter being linear
-                r_c = fr.update(measured[j] - model[j], gain_r) if fr is not None else 0.0
-            r = i_f - m_f if filtered else measured[j] - model[j]  # eq. 1
+                r_c = fr.update(measured[j] - feedforward[j], gain_r) if fr is not None else 0.0
+            r = i_f - m_f if filtered else measured[j] - feedforward[j]  # eq. 1
             if fr is None:
                 r_c = r
             # 2. motion FSM and its noise bounds

@@ -17,11 +17,12 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, slots=True)
 class Sample:
-    """One control cycle: time (s), measured currents I and model currents I_DM (A)."""
+    """One control cycle: time (s), measured currents I and the feedforward currents I_DM of the
+    controller's dynamic model (A)."""
 
     t: float
     measured: Sequence[float]
-    model: Sequence[float]
+    feedforward: Sequence[float]
     adapt_request: bool = False
     """The paper's AdaptReq: start a learning and adaptation process."""
     cycle_start: bool = False

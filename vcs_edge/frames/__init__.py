@@ -2,7 +2,7 @@
 
 * :mod:`~vcs_edge.frames.spec` – which DBC signal is which joint value (:class:`CodecSpec`).
 * :mod:`~vcs_edge.frames.codec` – :class:`Codec`: ``can.Message`` -> :class:`FramePart`.
-* :mod:`~vcs_edge.frames.pairing` – :class:`Pairer`: frame parts -> one :class:`Sample` per cycle.
+* :mod:`~vcs_edge.frames.pairing` – :class:`Pairer`: frame parts -> a :class:`PairedSample` a cycle.
 * :mod:`~vcs_edge.frames.protocol` – stop, status, counters and command frames, E2E protected.
 * :mod:`~vcs_edge.frames.e2e` – CRC-8/SAE-J1850 and the counter rule.
 * :mod:`~vcs_edge.frames.busload` – worst-case frame lengths and bus load.
@@ -15,7 +15,7 @@ Layouts are never written by hand here: they come from the DBC (``configs/vcs_ed
 from vcs_edge.frames.busload import bus_load, frame_bits
 from vcs_edge.frames.codec import Codec, CycleLayout, FramePart, Slot, can_filters_for
 from vcs_edge.frames.e2e import crc8_sae_j1850, e2e_crc
-from vcs_edge.frames.pairing import Pairer, PairingConfig, PairingStats, Sample
+from vcs_edge.frames.pairing import PairedSample, Pairer, PairingConfig, PairingStats
 from vcs_edge.frames.protocol import (
     Command,
     CommandCode,
@@ -43,13 +43,13 @@ __all__ = [
     "DaemonState",
     "FramePart",
     "FrameRejected",
+    "PairedSample",
     "Pairer",
     "PairingConfig",
     "PairingStats",
     "Protocol",
     "ProtocolNames",
     "RejectReason",
-    "Sample",
     "SignalRef",
     "Slot",
     "Status",

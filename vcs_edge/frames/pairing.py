@@ -1,8 +1,8 @@
 """Assemble one sample per control cycle from the decoded frames (pure logic, no I/O, no clock).
 
 A cycle is complete when every slot of the :class:`~vcs_edge.frames.codec.CycleLayout` has
-arrived; only complete cycles become a :class:`Sample`, so a sample never lacks a joint. Time is
-taken from the frame timestamps only.
+arrived; only complete cycles become a :class:`PairedSample`, so a sample never lacks a joint.
+Time is taken from the frame timestamps only.
 
 **Counter mode** (the protocol has a cycle counter, modulus M): frames are grouped by counter.
 
@@ -57,7 +57,7 @@ within the window is a ``duplicate``; a frame within the window of the last emit
 daemon watches the time between samples. Choose ``burst < window_s < period - burst``.
 
 Dropped and missed cycles both count towards ``consecutive_incomplete``, which a sample resets;
-``Sample.gap`` says how many cycles were lost just before it. The daemon decides when a run is
+``PairedSample.gap`` says how many cycles were lost just before it. The daemon decides when a run is
 a fault (:attr:`Pairer.fault` uses ``fault_after``).
 """
 
@@ -95,7 +95,7 @@ class PairingConfig:
 
 
 @dataclass(slots=True)
-class Sample:
+class PairedSample:
     """One control cycle: ``t`` (s) is the timestamp of the frame that completed it; currents in
     amperes, indexed by joint. ``counter`` is the protocol's cycle counter (``None`` in
     time-window mode). ``gap``: cycles dropped or missed right before this one.
@@ -151,8 +151,8 @@ def _differs(a: FramePart | None, b: FramePart) -> bool:
 
 
 class Pairer:
-    """Feed every decoded :class:`FramePart` to :meth:`push`; it returns a :class:`Sample` when
-    a cycle completes, else ``None``."""
+    """Feed every decoded :class:`FramePart` to :meth:`push`; it returns a
+    :class:`PairedSample` when a cycle completes, else ``None``."""
 
     def __init__(self, layout: CycleLayout, config: PairingConfig | None = None) -> None:
         config = config or PairingConfig()
@@ -195,7 +195,7 @@ class Pairer:
         self._resyncs = 0
         self._jumps = 0
         self._run = 0
-        self._gap = 0  # cycles lost since the last sample (becomes Sample.gap)
+        self._gap = 0  # cycles lost since the last sample (becomes PairedSample.gap)
         self._emitted: _Open | None = None  # the last cycle emitted (late frames are compared)
         self.conflicts = 0
         """Frames that contradicted another frame of their slot and cycle (see the module)."""
@@ -250,14 +250,14 @@ class Pairer:
         self._last_emitted_t = None
         self._emitted = None
 
-    def push(self, part: FramePart) -> Sample | None:
+    def push(self, part: FramePart) -> PairedSample | None:
         if self._modulus is None:
             return self._push_window(part)
         return self._push_counter(part, self._modulus)
 
     # --- counter mode ----------------------------------------------------------------------
 
-    def _push_counter(self, part: FramePart, modulus: int) -> Sample | None:
+    def _push_counter(self, part: FramePart, modulus: int) -> PairedSample | None:
         t = part.t
         c = part.counter
         assert c is not None, "layout has a cycle counter but the frame carries none"
@@ -328,7 +328,7 @@ class Pairer:
         self._emitted = cycle
         return self._sample(cycle, t, c)
 
-    def _jumped(self, part: FramePart, c: int, modulus: int) -> Sample | None:
+    def _jumped(self, part: FramePart, c: int, modulus: int) -> PairedSample | None:
         """A frame whose counter does not fit the stream: confirm the held one, or be held."""
         cand = self._cand
         if cand is not None:
@@ -342,7 +342,7 @@ class Pairer:
         self._cand = part
         return None
 
-    def _adopt(self, cand: FramePart, part: FramePart, modulus: int) -> Sample | None:
+    def _adopt(self, cand: FramePart, part: FramePart, modulus: int) -> PairedSample | None:
         """``part`` confirms the jump to ``cand``'s counter: re-anchor, then pair both."""
         self._cand = None
         c = cand.counter
@@ -410,7 +410,7 @@ class Pairer:
 
     # --- time-window mode ------------------------------------------------------------------
 
-    def _push_window(self, part: FramePart) -> Sample | None:
+    def _push_window(self, part: FramePart) -> PairedSample | None:
         t = part.t
         window = self.config.window_s
         bit = 1 << part.slot
@@ -432,7 +432,7 @@ class Pairer:
         self._open.append(cycle)
         return self._add_window(cycle, part, bit)
 
-    def _add_window(self, cycle: _Open, part: FramePart, bit: int) -> Sample | None:
+    def _add_window(self, cycle: _Open, part: FramePart, bit: int) -> PairedSample | None:
         cycle.mask |= bit
         cycle.parts[part.slot] = part
         if cycle.mask != self._full:
@@ -465,7 +465,7 @@ class Pairer:
         self._run += n
         self._gap += n
 
-    def _sample(self, cycle: _Open, t: float, counter: int | None) -> Sample:
+    def _sample(self, cycle: _Open, t: float, counter: int | None) -> PairedSample:
         parts = cycle.parts
         if self._concat:
             measured: tuple[float, ...] = ()
@@ -486,7 +486,7 @@ class Pairer:
         self._gap = 0
         self._run = 0
         self._samples += 1
-        return Sample(t, counter, measured, feedforward, armed, cycle_start, gap)
+        return PairedSample(t, counter, measured, feedforward, armed, cycle_start, gap)
 
     def _scatter(
         self, parts: list[FramePart | None]

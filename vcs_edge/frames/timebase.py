@@ -11,7 +11,7 @@ the first ``bootstrap`` per-cycle intervals, then refined over spans of ``BASELI
 counted cycles without an overruled stamp):
 
 * **Within one counter stream** (no pairer resync since the last sample) the pairer knows how
-  many control cycles passed, n = ``Sample.gap`` + 1. The stamp interval per cycle must lie
+  many control cycles passed, n = ``PairedSample.gap`` + 1. The stamp interval per cycle must lie
   within P · (1 ± ``tolerance``); otherwise (a clock step, a stall, a burst) the sample is
   placed at ``last + n·P``.
 * **Across a resync** (a silence, a new counter phase, or a forward stamp step, which the

@@ -22,7 +22,7 @@ import can
 
 from vcs_edge.config import RobotConfig
 from vcs_edge.detector import DetectorParams
-from vcs_edge.detector.events import EventMerger
+from vcs_edge.detector.merger import EventMerger
 from vcs_edge.errors import InputError
 from vcs_edge.frames import CommandCode, CommandValidator, FrameRejected
 from vcs_edge.pipeline import Pipeline, Step

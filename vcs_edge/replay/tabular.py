@@ -1,4 +1,4 @@
-"""Replay of a tabular CSV log (time, measured and model currents per joint) through the detector.
+"""Replay of a tabular CSV log (time, measured and feedforward currents) through the detector.
 
 The column layout is the one ``vcs-edge simulate`` writes (``t``, ``i_1..i_n``, ``idm_1..idm_n``,
 ``cycle_start``) unless the caller names other columns. Rows are numbered as lines of the file
@@ -21,7 +21,7 @@ from dataclasses import KW_ONLY, dataclass
 from typing import NamedTuple, TextIO
 
 from vcs_edge.detector import Decision, Detector
-from vcs_edge.detector.events import EventMerger
+from vcs_edge.detector.merger import EventMerger
 from vcs_edge.errors import InputError
 from vcs_edge.replay.report import Finding, LearningReport, Peak, Watch
 
@@ -34,9 +34,9 @@ class Columns:
 
     time: str = "t"
     measured: tuple[str, ...] | None = None
-    model: tuple[str, ...] | None = None
+    feedforward: tuple[str, ...] | None = None
     measured_scale: tuple[float, ...] = (1.0,)
-    model_scale: tuple[float, ...] = (1.0,)
+    feedforward_scale: tuple[float, ...] = (1.0,)
     cycle: str | None = None
     """None: use ``cycle_start`` if the file has it."""
 
@@ -47,9 +47,9 @@ class Layout:
 
     time: int
     measured: tuple[int, ...]
-    model: tuple[int, ...]
+    feedforward: tuple[int, ...]
     measured_scale: tuple[float, ...]
-    model_scale: tuple[float, ...]
+    feedforward_scale: tuple[float, ...]
     cycle: int | None
     names: tuple[str, ...]
 
@@ -136,14 +136,15 @@ def resolve(columns: Columns, header: Sequence[str], path: str) -> Layout:
         return index[name]
 
     measured = columns.measured or _numbered("i_", header)
-    model = columns.model or _numbered("idm_", header)
+    feedforward = columns.feedforward or _numbered("idm_", header)
     if measured is None:
         raise InputError("no measured-current columns: name them with --measured", path=path)
-    if model is None:
-        raise InputError("no model-current columns: name them with --model", path=path)
-    if len(measured) != len(model):
+    if feedforward is None:
+        raise InputError("no feedforward-current columns: name them with --feedforward", path=path)
+    if len(measured) != len(feedforward):
         raise InputError(
-            f"{len(measured)} measured columns but {len(model)} model columns", path=path
+            f"{len(measured)} measured columns but {len(feedforward)} feedforward columns",
+            path=path,
         )
     n = len(measured)
     if not 1 <= n <= 12:
@@ -155,9 +156,9 @@ def resolve(columns: Columns, header: Sequence[str], path: str) -> Layout:
     return Layout(
         time=find(columns.time, "time"),
         measured=tuple(find(c, "measured") for c in measured),
-        model=tuple(find(c, "model") for c in model),
+        feedforward=tuple(find(c, "feedforward") for c in feedforward),
         measured_scale=_scales("measured-scale", columns.measured_scale, n, path),
-        model_scale=_scales("model-scale", columns.model_scale, n, path),
+        feedforward_scale=_scales("feedforward-scale", columns.feedforward_scale, n, path),
         cycle=cycle,
         names=tuple(header),
     )
@@ -169,7 +170,7 @@ class Row(NamedTuple):
     line: int
     t: float
     measured: list[float]
-    model: list[float]
+    feedforward: list[float]
     cycle_start: bool
 
 
@@ -181,7 +182,7 @@ class Chunk(NamedTuple):
     """The file line of each row (a ``range`` when numpy read the chunk)."""
     t: list[float]
     measured: list[list[float]]
-    model: list[list[float]]
+    feedforward: list[list[float]]
     cycle_start: list[bool]
 
     @classmethod
@@ -190,7 +191,7 @@ class Chunk(NamedTuple):
             [r.line for r in rows],
             [r.t for r in rows],
             [r.measured for r in rows],
-            [r.model for r in rows],
+            [r.feedforward for r in rows],
             [r.cycle_start for r in rows],
         )
 
@@ -225,12 +226,12 @@ def iter_chunks(path: str, layout: Layout, handle: TextIO) -> Iterator[Chunk]:
     """
     import numpy as np
 
-    cols = (layout.time, *layout.measured, *layout.model)
+    cols = (layout.time, *layout.measured, *layout.feedforward)
     if layout.cycle is not None:
         cols = (*cols, layout.cycle)
     n = layout.n_joints
     m_scale = np.array(layout.measured_scale)
-    f_scale = np.array(layout.model_scale)
+    f_scale = np.array(layout.feedforward_scale)
     line = 1
     with handle:
         while True:
@@ -257,7 +258,7 @@ def iter_chunks(path: str, layout: Layout, handle: TextIO) -> Iterator[Chunk]:
             bad = np.flatnonzero(~np.isfinite(time_col))
             good = int(bad[0]) if len(bad) else len(time_col)
             measured = (arr[:good, 1 : 1 + n] * m_scale).tolist()
-            model = (arr[:good, 1 + n : 1 + 2 * n] * f_scale).tolist()
+            feedforward = (arr[:good, 1 + n : 1 + 2 * n] * f_scale).tolist()
             if layout.cycle is not None:
                 marks = arr[:good, -1]
                 cycles = ((marks != 0.0) & ~np.isnan(marks)).tolist()
@@ -265,7 +266,7 @@ def iter_chunks(path: str, layout: Layout, handle: TextIO) -> Iterator[Chunk]:
                 cycles = [False] * good
             if good:
                 rows = range(first_line, first_line + good)
-                yield Chunk(rows, time_col[:good].tolist(), measured, model, cycles)
+                yield Chunk(rows, time_col[:good].tolist(), measured, feedforward, cycles)
             if len(bad):
                 raise InputError(
                     "the time is missing",
@@ -320,15 +321,15 @@ def parse(path: str, layout: Layout, cells: list[str], line: int) -> Row:
         _cell(cells, k, line, layout, path) * s
         for k, s in zip(layout.measured, layout.measured_scale, strict=True)
     ]
-    model = [
+    feedforward = [
         _cell(cells, k, line, layout, path) * s
-        for k, s in zip(layout.model, layout.model_scale, strict=True)
+        for k, s in zip(layout.feedforward, layout.feedforward_scale, strict=True)
     ]
     cycle = False
     if layout.cycle is not None:
         c = _cell(cells, layout.cycle, line, layout, path)
         cycle = c == c and c != 0.0  # NaN counts as no marker
-    return Row(line, t, measured, model, cycle)
+    return Row(line, t, measured, feedforward, cycle)
 
 
 def replay_table(
@@ -361,8 +362,8 @@ def replay_table(
         for chunk in chunks:
             if t_first is None and chunk.t:
                 t_first = chunk.t[0]
-            for k, (t, measured, model, cycle_start) in enumerate(
-                zip(chunk.t, chunk.measured, chunk.model, chunk.cycle_start, strict=True)
+            for k, (t, measured, feedforward, cycle_start) in enumerate(
+                zip(chunk.t, chunk.measured, chunk.feedforward, chunk.cycle_start, strict=True)
             ):
                 if t <= t_last:
                     raise InputError(
@@ -376,7 +377,7 @@ def replay_table(
                 if request_pending and adapt_at is not None and t >= adapt_at:
                     request = True
                     request_pending = False
-                decision = step(t, measured, model, request, cycle_start)
+                decision = step(t, measured, feedforward, request, cycle_start)
                 feed(decision, cycle_start)
                 samples += 1
                 if on_decision is not None:

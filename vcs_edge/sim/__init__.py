@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from vcs_edge.sim.run_config import SimConfig
     from vcs_edge.sim.scenarios import SCENARIOS, build_config, list_scenarios
     from vcs_edge.sim.simulation import (
-        MotionState,
+        ArmState,
         SimResult,
         SimSample,
         Simulation,
@@ -39,7 +39,7 @@ _EXPORTS = {
     "SCENARIOS": "vcs_edge.sim.scenarios",
     "build_config": "vcs_edge.sim.scenarios",
     "list_scenarios": "vcs_edge.sim.scenarios",
-    "MotionState": "vcs_edge.sim.simulation",
+    "ArmState": "vcs_edge.sim.simulation",
     "SimConfig": "vcs_edge.sim.run_config",
     "SimResult": "vcs_edge.sim.simulation",
     "SimSample": "vcs_edge.sim.simulation",
@@ -48,7 +48,7 @@ _EXPORTS = {
 
 __all__ = [
     "SCENARIOS",
-    "MotionState",
+    "ArmState",
     "Pacing",
     "SimConfig",
     "SimDependencyError",

@@ -154,8 +154,8 @@ class SimBridge:
 
     def send_cycle(self, sample: SimSample) -> None:
         msgs = self.codec.encode_cycle(
-            sample.i,
-            sample.idm,
+            sample.measured,
+            sample.feedforward,
             counter=self.cycles,
             armed=self.armed,
             cycle_start=sample.cycle_start,

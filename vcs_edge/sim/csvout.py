@@ -37,8 +37,8 @@ def _clean(text: str) -> str:
 
 def format_row(sample: SimSample) -> str:
     fields = [_T.format(sample.t)]
-    fields += [_clean(_I.format(v)) for v in sample.i]
-    fields += [_clean(_I.format(v)) for v in sample.idm]
+    fields += [_clean(_I.format(v)) for v in sample.measured]
+    fields += [_clean(_I.format(v)) for v in sample.feedforward]
     fields += ["1" if sample.cycle_start else "0", "1" if sample.contact else "0"]
     fields.append(_F.format(sample.contact_force))
     fields += [_clean(_Q.format(v)) for v in sample.q]

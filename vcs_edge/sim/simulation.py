@@ -61,8 +61,8 @@ class SimSample:
     """One control cycle as the controller logs it (currents in A, angles in rad, force in N)."""
 
     t: float
-    i: tuple[float, ...]  # measured motor currents
-    idm: tuple[float, ...]  # feedforward currents of the controller's dynamic model (eq. 2)
+    measured: tuple[float, ...]  # measured motor currents I
+    feedforward: tuple[float, ...]  # I_DM of the controller's dynamic model (eq. 2)
     cycle_start: bool  # first sample of a program cycle: the detector's learning marker
     contact: bool  # ground truth: the arm touched the obstacle in this cycle (or a ramp acts)
     contact_force: float  # N, largest total contact force on the arm during the cycle
@@ -100,7 +100,9 @@ class SimResult:
         )
 
 
-class MotionState(Enum):
+class ArmState(Enum):
+    """Where the arm is in a stop (not the detector's per-joint ``MotionState``)."""
+
     RUNNING = "running"
     BRAKING = "braking"  # cat 1: controlled ramp to zero velocity
     DRIVES_OFF = "drives_off"  # power removed, brakes not yet engaged
@@ -258,7 +260,7 @@ class Simulation:
         data.ctrl[:n] = holding
         mj.mj_forward(model, data)
         self._k = 0
-        self._state = MotionState.RUNNING
+        self._state = ArmState.RUNNING
         self._state_t = 0.0
         self._brake_q = q0.copy()
         self._brake_qd = np.zeros(n)
@@ -307,7 +309,7 @@ class Simulation:
         return round(self._k * self._period, 6)
 
     @property
-    def state(self) -> MotionState:
+    def state(self) -> ArmState:
         return self._state
 
     @property
@@ -357,26 +359,26 @@ class Simulation:
         qd = self._qvel.tolist()
         state = self._state
         cycle_start = False
-        if state is MotionState.RUNNING:
+        if state is ArmState.RUNNING:
             row = k % self._n_ref
             q_ref = self._ref_q[row]
             qd_ref = self._ref_qd[row]
             idm = self._ref_idm[row]
             cycle_start = row == 0
-        elif state is MotionState.BRAKING:
+        elif state is ArmState.BRAKING:
             ref_q, ref_qd, ref_qdd = self._braking_reference(t)
             q_ref, qd_ref = ref_q.tolist(), ref_qd.tolist()
             idm = self._feedforward(ref_q[None, :], ref_qd[None, :], ref_qdd[None, :])[0].tolist()
             if t - self._state_t >= self._brake_ramp + _CAT1_SETTLE:
-                self._state, self._state_t = MotionState.DRIVES_OFF, t
+                self._state, self._state_t = ArmState.DRIVES_OFF, t
         else:
             idm = self._zeros
             brake_due = t - self._state_t >= self.config.stop.brake_delay
-            if state is MotionState.DRIVES_OFF and brake_due:
-                self._state, self._state_t = MotionState.BRAKED, t
+            if state is ArmState.DRIVES_OFF and brake_due:
+                self._state, self._state_t = ArmState.BRAKED, t
                 self._set_base_friction()
 
-        if state is MotionState.RUNNING or state is MotionState.BRAKING:
+        if state is ArmState.RUNNING or state is ArmState.BRAKING:
             kp, kd, ki_t = self._kp_l, self._kd_l, self._ki_t
             lim, integral = self._lim_l, self._integral
             cmd = []
@@ -410,8 +412,8 @@ class Simulation:
             self._pace()
         return SimSample(
             t=t,
-            i=tuple(current),
-            idm=tuple(idm),
+            measured=tuple(current),
+            feedforward=tuple(idm),
             cycle_start=cycle_start,
             contact=contact_force > 0.0,
             contact_force=contact_force,
@@ -425,7 +427,7 @@ class Simulation:
         model, data = self._plant.model, self._plant.data
         ramp = self.config.force_ramp
         # the dry friction is set per substep when it depends on the speed or the position
-        dynamic = (self._stribeck or self._ripple) and self._state is not MotionState.BRAKED
+        dynamic = (self._stribeck or self._ripple) and self._state is not ArmState.BRAKED
         sense = self._obstacle_in
         force = 0.0
         peak = 0.0  # the cycle's largest force: a short impact between samples still counts
@@ -504,7 +506,7 @@ class Simulation:
     def _set_base_friction(self) -> None:
         """Coulomb friction, plus the brakes' holding torque once they have engaged."""
         loss = self._fc_now
-        if self._state is MotionState.BRAKED:
+        if self._state is ArmState.BRAKED:
             loss = loss + self._brake
         self._plant.model.dof_frictionloss[: self._n] = loss
 
@@ -522,14 +524,14 @@ class Simulation:
         if reaction.ignore:
             return
         if reaction.category is StopCategory.CAT0:
-            self._state, self._state_t = MotionState.DRIVES_OFF, t
+            self._state, self._state_t = ArmState.DRIVES_OFF, t
             return
         row = self._k % self.reference.n_samples
         self._brake_q = self.reference.q[row].copy()
         self._brake_qd = self.reference.qd[row].copy()
         decel = np.asarray(self.arm.max_joint_decel)
         self._brake_ramp = max(reaction.decel_time, float(np.max(np.abs(self._brake_qd) / decel)))
-        self._state, self._state_t = MotionState.BRAKING, t
+        self._state, self._state_t = ArmState.BRAKING, t
 
     def _braking_reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cat 1: every joint's reference velocity ramps linearly to zero, synchronised."""

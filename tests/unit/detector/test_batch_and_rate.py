@@ -19,7 +19,7 @@ def stream_input(seed: int):
     run = make_run(rate_hz=250.0, duration_s=3.0, n_joints=3, seed=seed)
     t = run.t.copy()
     meas = run.measured.copy()
-    model = run.model.copy()
+    model = run.feedforward.copy()
     meas[400:420, 1] += 4.0  # a contact
     meas[300, 0] = np.nan
     model[301, 2] = np.inf
@@ -88,7 +88,7 @@ TOL_S = 2 / min(RATES) + 0.010  # 2 sample periods of the slow rate + 10 ms
 def rate_result(name: str, rate: float):
     run = make_run(rate_hz=rate, duration_s=DURATION[name], n_joints=3, seed=3,
                    collisions=SCENARIOS[name])
-    res = Detector(3).run_batch(run.t, run.measured, run.model, None, run.cycle_start)
+    res = Detector(3).run_batch(run.t, run.measured, run.feedforward, None, run.cycle_start)
     return run, res
 
 

@@ -47,7 +47,7 @@ def _signals() -> dict[str, tuple[Any, ...]]:
     )
     req = np.zeros(len(run.t), bool)
     req[len(run.t) // 10] = True  # learn over the collision-free cycles
-    out["synthetic-1kHz"] = (6, run.t, run.measured, run.model, req, run.cycle_start)
+    out["synthetic-1kHz"] = (6, run.t, run.measured, run.feedforward, req, run.cycle_start)
     if (REAL_LOGS / "free7.csv").exists():
         from bench.real import read_arrays
 

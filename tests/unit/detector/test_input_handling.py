@@ -51,7 +51,7 @@ def test_bad_sample_is_rejected_and_leaves_no_trace(kind: str, at: int) -> None:
         good = Sample(float(t[k]), meas[k].tolist(), model[k].tolist(), req[k], k % 50 == 0)
         if k == at:
             t_last = float(t[k - 1]) if k else math.nan
-            bt, bi, bm = BAD[kind](t_last, good.t, list(good.measured), list(good.model))
+            bt, bi, bm = BAD[kind](t_last, good.t, list(good.measured), list(good.feedforward))
             before = det.counters
             frozen_then = det._joints[1].frozen
             # the bad sample may also carry a request: it is dropped with the sample
