@@ -15,7 +15,7 @@ any logging, event recording or file I/O; the K−1 repeats follow from :meth:`p
 the bus (:class:`~.bus_health.BusHealth`, which the loop reads to replace a broken bus), the
 learned state per profile (:class:`~.profiles.Profiles`), the status and counters frames
 (:class:`~.heartbeat.Heartbeat`), the state machine (:func:`~.states.transition`), the reset
-guard, the mute budget and the event recorder.
+guard, the mute, the input watch and the incidents (event files, :class:`~.incidents.Incidents`).
 """
 
 from __future__ import annotations
@@ -28,14 +28,13 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from vcs_edge import __version__
 from vcs_edge.config import Mode, Reaction, RobotConfig
 from vcs_edge.daemon.bus_health import BusHealth
 from vcs_edge.daemon.commands import COMMAND_INPUT, command_validator
-from vcs_edge.daemon.events import EventRecorder, IoWorker
+from vcs_edge.daemon.events import IoWorker
 from vcs_edge.daemon.heartbeat import Heartbeat
+from vcs_edge.daemon.incidents import Incidents
 from vcs_edge.daemon.input_watch import InputWatch
-from vcs_edge.daemon.journal import JournalEvents
 from vcs_edge.daemon.mute import Mute, MuteBudget
 from vcs_edge.daemon.profiles import Profiles
 from vcs_edge.daemon.reset_guard import ResetGuard
@@ -52,7 +51,6 @@ from vcs_edge.frames import (
     StatusCounters,
     StopReason,
 )
-from vcs_edge.learning import joint_learning
 from vcs_edge.pipeline import EventMerger, Pipeline, Step
 
 if TYPE_CHECKING:
@@ -111,26 +109,9 @@ class Daemon:
             wall_clock,
             persist=persist,
         )
-        ev = config.events
-        self.journal = JournalEvents.from_config(config.robot.name, ev.journal)
-        self.recorder = EventRecorder(
-            ev.dir,
-            n_joints=self.n_joints,
-            pre_s=ev.pre_s,
-            post_s=ev.post_s,
-            max_mb=ev.max_mb,
-            base_meta={
-                "robot": config.robot.name,
-                "config": str(config.path),
-                "config_hash": self.config_hash,
-                "version": __version__,
-                "n_joints": self.n_joints,
-                "mode": config.mode.value,
-            },
-            worker=self.worker,
-            on_written=self.journal,
-        )
-        self._merger = EventMerger(ev.rearm_s)
+        self.incidents = Incidents(config, self.worker, self.counts, wall_clock)
+        self.recorder = self.incidents.recorder  # the per-sample ring every sample enters
+        self._merger = EventMerger(config.events.rearm_s)
         self.mute = Mute(MuteBudget(sup.mute_budget_s, sup.mute_window_s), sup.mute_max_s)
         self.reset_guard = ResetGuard()
 
@@ -460,48 +441,22 @@ class Daemon:
         detail: str,
         now: float,
     ) -> None:
-        if event is Input.TRIP:
-            kind = "collision"
-            if before is DaemonState.MUTED:
-                kind = "muted-collision"
-                self.counts["muted_trips"] += 1
-            elif self.observe:
-                kind = "would-stop"
-            self.counts["collisions"] += 1
-        else:
-            kind = f"fault-{reason.name.lower().removeprefix('fault_')}" if reason else "fault"
-        self.counts[f"event_{kind}"] += 1
-        meta: dict[str, Any] = {
-            "reason": reason.name if reason else None,
-            "state_before": before.name,
-            "state_after": self.state.name,
-            "profile": self.profiles.active,
-            "detail": detail,
-            "wall_time": self._wall(),
-            "stop_sent": self._last_stop_sent,
-            "stop_pending": self.stops.pending is not None,
-        }
-        # The event's time is the frame stamp a user finds in a candump log; its pre- and
-        # post-window run on the placed time (a stepped stamp cannot stretch them).
-        stamp, placed = self._last_stamp, self._last_placed
-        last = decision if decision is not None else self.last_decision
-        meta["learning"] = [
-            j.as_json()
-            for j in joint_learning(
-                self.pipeline.detector.export_state(),
-                self.config.detector,
-                None if last is None else last.coll_bias,
-            )
-        ]
-        if decision is not None:  # the current sample's (a trip is decided on it)
-            placed = decision.t
-            meta.update(
-                joints=list(decision.joints),
-                residue=list(decision.residue),
-                threshold=list(decision.s_coll),
-                bias_generation=decision.bias_generation,
-            )
-        self.recorder.trigger(kind, stamp, placed, now, meta)
+        self.incidents.record(
+            event,
+            before,
+            self.state,
+            reason,
+            decision,
+            detail,
+            now,
+            learned=self.detector.export_state(),
+            last=self.last_decision,
+            profile=self.profiles.active,
+            stop_sent=self._last_stop_sent,
+            stop_pending=self.stops.pending is not None,
+            stamp=self._last_stamp,
+            placed=self._last_placed,
+        )
 
     # --- timers ----------------------------------------------------------------------------
 

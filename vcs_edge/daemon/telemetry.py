@@ -178,8 +178,8 @@ class Telemetry:
         one(mc.PROFILE, status.profile)
         one(mc.BIAS_GENERATION, status.bias_generation)
         v[mc.JOURNAL.name] = [
-            (("sent",), float(d.journal.sent)),
-            (("failed",), float(d.journal.failed)),
+            (("sent",), float(d.incidents.journal.sent)),
+            (("failed",), float(d.incidents.journal.failed)),
         ]
         store = d.profiles.store
         one(mc.SAVES, store.saves if store is not None else 0)
