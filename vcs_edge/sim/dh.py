@@ -172,93 +172,57 @@ def _cylinder_inertia(mass: float, radius: float, length: float) -> tuple[float,
     return 0.5 * mass * radius**2, mass * (3.0 * radius**2 + length**2) / 12.0
 
 
-_PI = math.pi
 _HALF_PI = math.pi / 2
+
+Kinematics = tuple[float, float, float, float, float, tuple[float, float]]
+"""One row of a DH table: a, α, d, θ offset, capsule radius, joint travel (degrees)."""
+Inertial = tuple[float, tuple[float, float, float], tuple[float, float, float]]
+"""One link's mass, centre of mass and principal moments, in its DH frame."""
+
+
+def _links(
+    kinematics: tuple[Kinematics, ...], inertials: tuple[Inertial, ...]
+) -> tuple[DHLink, ...]:
+    """The links of a DH table and of its inertials, row by row."""
+    return tuple(
+        DHLink(
+            a, alpha, d, offset, mass, com, inertia, radius, (math.radians(lo), math.radians(hi))
+        )
+        for (a, alpha, d, offset, radius, (lo, hi)), (mass, com, inertia) in zip(
+            kinematics, inertials, strict=True
+        )
+    )
 
 
 def _ns12_links() -> tuple[DHLink, ...]:
-    deg = math.radians
     # The inertial of each link is a solid-cylinder estimate, in DH frame i. For link i, frame
     # i sits at the far end of the link, so the COM vector points back along the link.
     axial1, trans1 = _cylinder_inertia(60.0, 0.25, 0.45)
     axial2, trans2 = _cylinder_inertia(28.0, 0.10, 0.77)
     axial4, trans4 = _cylinder_inertia(12.0, 0.08, 0.82)
     axial6, trans6 = _cylinder_inertia(0.6, 0.06, 0.04)
-    return (
+    kinematics = (
         # turret: frame 1 is at the shoulder (0.15 m out, 0.45 m up); its y_1 is the vertical
-        DHLink(
-            0.150,
-            -_HALF_PI,
-            0.450,
-            0.0,
-            60.0,
-            (-0.09, 0.15, 0.0),
-            (trans1, axial1, trans1),
-            0.16,
-            (deg(-170), deg(170)),
-        ),
+        (0.150, -_HALF_PI, 0.450, 0.0, 0.16, (-170, 170)),
         # upper arm, 0.77 m, along x_2; θ offset −90° makes q2 = 0 the upright arm
-        DHLink(
-            0.770,
-            0.0,
-            0.0,
-            -_HALF_PI,
-            28.0,
-            (-0.42, 0.0, 0.03),
-            (axial2, trans2, trans2),
-            0.11,
-            (deg(-85), deg(155)),
-        ),
+        (0.770, 0.0, 0.0, -_HALF_PI, 0.11, (-85, 155)),
         # elbow housing with the three wrist motors, 0.14 m offset up to the forearm axis
-        DHLink(
-            0.140,
-            -_HALF_PI,
-            0.0,
-            0.0,
-            25.0,
-            (-0.03, 0.0, -0.10),
-            (0.40, 0.40, 0.40),
-            0.12,
-            (deg(-180), deg(75)),
-        ),
+        (0.140, -_HALF_PI, 0.0, 0.0, 0.12, (-180, 75)),
         # forearm tube, 0.82 m along z_3 to the wrist centre; frame 4 sits at the wrist with
         # y_4 along the forearm, so the COM is 0.40 m back along −y_4
-        DHLink(
-            0.0,
-            _HALF_PI,
-            0.820,
-            0.0,
-            12.0,
-            (0.0, -0.40, 0.0),
-            (trans4, axial4, trans4),
-            0.08,
-            (deg(-210), deg(210)),
-        ),
-        # wrist bend housing
-        DHLink(
-            0.0,
-            -_HALF_PI,
-            0.0,
-            0.0,
-            4.0,
-            (0.0, 0.0, 0.04),
-            (0.013, 0.013, 0.013),
-            0.075,
-            (deg(-130), deg(130)),
-        ),
-        # flange disc
-        DHLink(
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.6,
-            (0.0, 0.0, 0.08),
-            (trans6, trans6, axial6),
-            0.06,
-            (deg(-450), deg(450)),
-        ),
+        (0.0, _HALF_PI, 0.820, 0.0, 0.08, (-210, 210)),
+        (0.0, -_HALF_PI, 0.0, 0.0, 0.075, (-130, 130)),  # wrist bend housing
+        (0.0, 0.0, 0.0, 0.0, 0.06, (-450, 450)),  # flange disc
     )
+    inertials = (
+        (60.0, (-0.09, 0.15, 0.0), (trans1, axial1, trans1)),
+        (28.0, (-0.42, 0.0, 0.03), (axial2, trans2, trans2)),
+        (25.0, (-0.03, 0.0, -0.10), (0.40, 0.40, 0.40)),
+        (12.0, (0.0, -0.40, 0.0), (trans4, axial4, trans4)),
+        (4.0, (0.0, 0.0, 0.04), (0.013, 0.013, 0.013)),
+        (0.6, (0.0, 0.0, 0.08), (trans6, trans6, axial6)),
+    )
+    return _links(kinematics, inertials)
 
 
 NS12 = ArmGeometry(
@@ -281,80 +245,28 @@ Inertias: ESTIMATES. COMAU publishes no link inertias; each link is a solid cyli
 
 
 def _puma_links() -> tuple[DHLink, ...]:
-    deg = math.radians
-    return (
+    kinematics = (
+        (0.0, _HALF_PI, 0.0, 0.0, 0.12, (-160, 160)),
+        (0.4318, 0.0, 0.0, 0.0, 0.08, (-45, 225)),
+        (0.0203, -_HALF_PI, 0.15005, 0.0, 0.07, (-225, 45)),
+        (0.0, _HALF_PI, 0.4318, 0.0, 0.045, (-110, 170)),
+        (0.0, -_HALF_PI, 0.0, 0.0, 0.04, (-100, 100)),
+        (0.0, 0.0, 0.0, 0.0, 0.03, (-266, 266)),
+    )
+    inertials = (
         # link 1's mass is not reported (it does not enter the dynamics); 1 g on the axis.
         # Its only relevant moment is Iyy = 0.35 (y_1 is the vertical axis); Ixx = Izz =
         # 0.175 only satisfy the triangle inequality and never act.
-        DHLink(
-            0.0,
-            _HALF_PI,
-            0.0,
-            0.0,
-            0.001,
-            (0.0, 0.0, 0.0),
-            (0.175, 0.35, 0.175),
-            0.12,
-            (deg(-160), deg(160)),
-        ),
-        DHLink(
-            0.4318,
-            0.0,
-            0.0,
-            0.0,
-            17.4,
-            (-0.3638, 0.006, 0.2275),
-            (0.13, 0.524, 0.539),
-            0.08,
-            (deg(-45), deg(225)),
-        ),
+        (0.001, (0.0, 0.0, 0.0), (0.175, 0.35, 0.175)),
+        (17.4, (-0.3638, 0.006, 0.2275), (0.13, 0.524, 0.539)),
         # Izz raised from the published 0.0125 to 0.0201: the published set breaks the
         # triangle inequality (0.066 + 0.0125 < 0.086), which no rigid body can.
-        DHLink(
-            0.0203,
-            -_HALF_PI,
-            0.15005,
-            0.0,
-            4.8,
-            (-0.0203, -0.0141, 0.070),
-            (0.066, 0.086, 0.0201),
-            0.07,
-            (deg(-225), deg(45)),
-        ),
-        DHLink(
-            0.0,
-            _HALF_PI,
-            0.4318,
-            0.0,
-            0.82,
-            (0.0, 0.019, 0.0),
-            (1.8e-3, 1.3e-3, 1.8e-3),
-            0.045,
-            (deg(-110), deg(170)),
-        ),
-        DHLink(
-            0.0,
-            -_HALF_PI,
-            0.0,
-            0.0,
-            0.34,
-            (0.0, 0.0, 0.0),
-            (0.3e-3, 0.4e-3, 0.3e-3),
-            0.04,
-            (deg(-100), deg(100)),
-        ),
-        DHLink(
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.09,
-            (0.0, 0.0, 0.032),
-            (0.15e-3, 0.15e-3, 0.04e-3),
-            0.03,
-            (deg(-266), deg(266)),
-        ),
+        (4.8, (-0.0203, -0.0141, 0.070), (0.066, 0.086, 0.0201)),
+        (0.82, (0.0, 0.019, 0.0), (1.8e-3, 1.3e-3, 1.8e-3)),
+        (0.34, (0.0, 0.0, 0.0), (0.3e-3, 0.4e-3, 0.3e-3)),
+        (0.09, (0.0, 0.0, 0.032), (0.15e-3, 0.15e-3, 0.04e-3)),
     )
+    return _links(kinematics, inertials)
 
 
 PUMA560 = ArmGeometry(
@@ -375,87 +287,32 @@ Changes: link 3 Izz raised to satisfy the triangle inequality; link 1 given 1 g 
 
 
 def _cobot6_links() -> tuple[DHLink, ...]:
-    deg = math.radians
     # Solid-cylinder estimates of a 33 kg arm with 10 kg payload: every link carries the
     # housing of the next joint's motor and harmonic drive, so the masses sit near the joints.
     axial1, trans1 = _cylinder_inertia(7.5, 0.08, 0.20)
     axial2, trans2 = _cylinder_inertia(9.0, 0.07, 0.62)
     axial4, trans4 = _cylinder_inertia(3.5, 0.055, 0.56)
     axial6, trans6 = _cylinder_inertia(0.7, 0.045, 0.05)
-    return (
-        # turret with the shoulder drive: frame 1 at the shoulder, y_1 vertical
-        DHLink(
-            0.0,
-            -_HALF_PI,
-            0.1525,
-            0.0,
-            7.5,
-            (0.0, 0.05, 0.0),
-            (trans1, axial1, trans1),
-            0.085,
-            (deg(-360), deg(360)),
-        ),
+    kinematics = (
+        (0.0, -_HALF_PI, 0.1525, 0.0, 0.085, (-360, 360)),  # turret, shoulder drive; y_1 vertical
         # upper arm, 0.62 m along x_2; θ offset −90° makes q2 = 0 the upright arm
-        DHLink(
-            0.620,
-            0.0,
-            0.0,
-            -_HALF_PI,
-            9.0,
-            (-0.33, 0.0, 0.02),
-            (axial2, trans2, trans2),
-            0.075,
-            (deg(-360), deg(360)),
-        ),
+        (0.620, 0.0, 0.0, -_HALF_PI, 0.075, (-360, 360)),
         # elbow housing with the elbow drive, no offset to the forearm axis
-        DHLink(
-            0.0,
-            -_HALF_PI,
-            0.0,
-            0.0,
-            4.0,
-            (0.0, 0.0, -0.03),
-            (0.02, 0.02, 0.02),
-            0.07,
-            (deg(-160), deg(160)),
-        ),
+        (0.0, -_HALF_PI, 0.0, 0.0, 0.07, (-160, 160)),
         # forearm, 0.559 m along z_3 to the wrist centre (frame 4, y_4 along the forearm)
-        DHLink(
-            0.0,
-            _HALF_PI,
-            0.559,
-            0.0,
-            3.5,
-            (0.0, -0.30, 0.0),
-            (trans4, axial4, trans4),
-            0.06,
-            (deg(-360), deg(360)),
-        ),
-        # wrist bend housing
-        DHLink(
-            0.0,
-            -_HALF_PI,
-            0.0,
-            0.0,
-            2.0,
-            (0.0, 0.0, 0.03),
-            (0.004, 0.004, 0.004),
-            0.055,
-            (deg(-360), deg(360)),
-        ),
-        # flange
-        DHLink(
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.7,
-            (0.0, 0.0, 0.09),
-            (trans6, trans6, axial6),
-            0.045,
-            (deg(-360), deg(360)),
-        ),
+        (0.0, _HALF_PI, 0.559, 0.0, 0.06, (-360, 360)),
+        (0.0, -_HALF_PI, 0.0, 0.0, 0.055, (-360, 360)),  # wrist bend housing
+        (0.0, 0.0, 0.0, 0.0, 0.045, (-360, 360)),  # flange
     )
+    inertials = (
+        (7.5, (0.0, 0.05, 0.0), (trans1, axial1, trans1)),
+        (9.0, (-0.33, 0.0, 0.02), (axial2, trans2, trans2)),
+        (4.0, (0.0, 0.0, -0.03), (0.02, 0.02, 0.02)),
+        (3.5, (0.0, -0.30, 0.0), (trans4, axial4, trans4)),
+        (2.0, (0.0, 0.0, 0.03), (0.004, 0.004, 0.004)),
+        (0.7, (0.0, 0.0, 0.09), (trans6, trans6, axial6)),
+    )
+    return _links(kinematics, inertials)
 
 
 COBOT6 = ArmGeometry(
