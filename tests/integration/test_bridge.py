@@ -11,7 +11,8 @@ import itertools
 import json
 import threading
 import time
-from contextlib import redirect_stdout
+from collections.abc import Iterator
+from contextlib import contextmanager, redirect_stdout
 from dataclasses import replace
 from pathlib import Path
 
@@ -41,6 +42,21 @@ def _config(tmp_path: Path) -> RobotConfig:
         state=replace(base.state, dir=tmp_path / "state"),
         events=replace(base.events, dir=tmp_path / "events"),
     )
+
+
+@contextmanager
+def _bridge_on_a_bus(tmp_path: Path) -> Iterator[tuple[SimBridge, can.BusABC]]:
+    """A bridge on a virtual bus (its frames keep the simulated time) and a peer node on it."""
+    config = _config(tmp_path)
+    sim = Simulation.from_scenario(SCENARIO, seed=0, rate_hz=250)
+    ch = config.bus.channel
+    with (
+        can.Bus(
+            interface="virtual", channel=ch, ignore_config=True, preserve_timestamps=True
+        ) as node,
+        can.Bus(interface="virtual", channel=ch, ignore_config=True) as peer,
+    ):
+        yield SimBridge(sim, config.codec(), config.protocol_frames(), node), peer
 
 
 class SimCell:
@@ -100,18 +116,8 @@ def test_bridge_against_the_daemon_stops_the_arm_after_contact(tmp_path: Path) -
 
 
 def test_bridge_frames_carry_the_samples_counter_and_flags(tmp_path: Path) -> None:
-    config = _config(tmp_path)
-    codec = config.codec()
-    protocol = config.protocol_frames()
-    sim = Simulation.from_scenario(SCENARIO, seed=0, rate_hz=250)
-    ch = config.bus.channel
-    with (
-        can.Bus(
-            interface="virtual", channel=ch, ignore_config=True, preserve_timestamps=True
-        ) as tx,
-        can.Bus(interface="virtual", channel=ch, ignore_config=True) as rx,
-    ):
-        bridge = SimBridge(sim, codec, protocol, tx)
+    with _bridge_on_a_bus(tmp_path) as (bridge, rx):
+        codec = bridge.codec
         samples = [bridge.step() for _ in range(70)]  # past the 6-bit counter's wrap
         frames = []
         while (msg := rx.recv(0)) is not None:
@@ -136,17 +142,8 @@ def test_bridge_frames_carry_the_samples_counter_and_flags(tmp_path: Path) -> No
 def test_bridge_ignores_bad_crc_and_repeats_and_brakes_on_the_first_valid_stop(
     tmp_path: Path,
 ) -> None:
-    config = _config(tmp_path)
-    protocol = config.protocol_frames()
-    sim = Simulation.from_scenario(SCENARIO, seed=0, rate_hz=250)
-    ch = config.bus.channel
-    with (
-        can.Bus(
-            interface="virtual", channel=ch, ignore_config=True, preserve_timestamps=True
-        ) as cb,
-        can.Bus(interface="virtual", channel=ch, ignore_config=True) as vcs,
-    ):
-        bridge = SimBridge(sim, config.codec(), protocol, cb)
+    with _bridge_on_a_bus(tmp_path) as (bridge, vcs):
+        protocol, sim = bridge.protocol, bridge.sim
         for _ in range(10):
             bridge.step()
         good = protocol.encode_stop(StopFrame(0b101, StopReason.COLLISION, 3, 0))
