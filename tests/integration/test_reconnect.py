@@ -36,7 +36,15 @@ from vcs_edge.config import RobotConfig, load_config
 from vcs_edge.daemon import DaemonLoop, IoWorker, Notifier
 from vcs_edge.errors import BusFault
 from vcs_edge.eventfile import read_meta
-from vcs_edge.frames import Command, CommandCode, CommandResult, DaemonState, Status, StopReason
+from vcs_edge.frames import (
+    Command,
+    CommandCode,
+    CommandResult,
+    DaemonState,
+    Status,
+    StopFrame,
+    StopReason,
+)
 
 from .conftest import write_config
 
@@ -336,6 +344,16 @@ class World:
             if m.arbitration_id == sid and since <= t < until
         ]
 
+    def stops(self, *buses: int) -> list[tuple[float, StopFrame]]:
+        """The stop frames sent on ``buses`` (by default on every bus), with their send times."""
+        sid = self.protocol.stop.frame_id
+        return [
+            (t, self.protocol.decode_stop(m))
+            for b in buses or range(len(self.buses))
+            for t, m in self.buses[b].sent
+            if m.arbitration_id == sid
+        ]
+
 
 Simulate = Callable[..., tuple[World, DaemonLoop]]
 
@@ -379,6 +397,13 @@ def run(world: World, loop: DaemonLoop) -> None:
     assert world.clock() >= world.end
 
 
+def recorded(loop: DaemonLoop) -> RecordingNotifier:
+    """The loop's notifier: the recording one that ``simulate`` gives it."""
+    notifier = loop.notifier
+    assert isinstance(notifier, RecordingNotifier)
+    return notifier
+
+
 def max_gap(times: list[float], start: float, end: float) -> float:
     points = [start, *[t for t in times if start <= t <= end], end]
     return max(b - a for a, b in itertools.pairwise(points))
@@ -397,8 +422,7 @@ def test_link_down_is_a_bus_fault_then_reconnect_and_monitoring_resumes(simulate
     world.command(0.9, CommandCode.RESET)
     run(world, loop)
     daemon = loop.daemon
-    notifier = loop.notifier
-    assert isinstance(notifier, RecordingNotifier)
+    notifier = recorded(loop)
 
     # Counted: one outage is one bus fault (FAULT_BUS), however many sends failed in it (its
     # stop frame, status frames, a new bus on a link still down), and one reconnect.
@@ -459,8 +483,7 @@ def test_deleted_interface_reconnects_with_exponential_backoff_to_a_new_bus(
     world.command(2.9, CommandCode.RESET)
     run(world, loop)
     daemon = loop.daemon
-    notifier = loop.notifier
-    assert isinstance(notifier, RecordingNotifier)
+    notifier = recorded(loop)
 
     # Attempts at +0.1, +0.2, +0.4, then capped at reconnect_max_s = 0.4; the first after the
     # interface is back (2.5) succeeds at 2.6.
@@ -520,8 +543,7 @@ def test_bus_that_breaks_silently_is_replaced_by_a_new_one(simulate: Simulate) -
     world.command(1.2, CommandCode.RESET)
     run(world, loop)
     daemon = loop.daemon
-    notifier = loop.notifier
-    assert isinstance(notifier, RecordingNotifier)
+    notifier = recorded(loop)
     # The input timeout is FAULT_INPUT_LOSS; its stop frame cannot be sent (ENXIO), nor the
     # status frames.
     assert daemon.counts["fault_fault_input_loss"] == 1
@@ -530,18 +552,14 @@ def test_bus_that_breaks_silently_is_replaced_by_a_new_one(simulate: Simulate) -
     assert daemon.counts["bus_faults"] == 1 and daemon.counts["fault_fault_bus"] == 1
     # Replaced: the broken bus closed at the reopen, never used again; one new bus.
     assert len(world.opens) == 2, world.opens
-    old, new = world.buses
+    old, _ = world.buses  # and one new bus, buses[1]
     assert old.closed and old.unbound
     assert 0.4 <= world.opens[1] <= 0.5
     assert old.last_io() <= world.opens[1]
     assert loop.reconnects == 1 and loop.replaced == 1
     assert world.waited == 0.0  # the broken bus stayed in service during the backoff delay
     # The pending FAULT_INPUT_LOSS stop went out on the new bus at once, with its K copies.
-    stops = [
-        (t, world.protocol.decode_stop(m))
-        for t, m in new.sent
-        if m.arbitration_id == world.protocol.stop.frame_id
-    ]
+    stops = world.stops(1)
     assert [s.reason for _, s in stops] == [StopReason.FAULT_INPUT_LOSS] * 3
     assert [s.repeat for _, s in stops] == [0, 1, 2]
     assert stops[0][0] == pytest.approx(world.opens[1])
@@ -561,8 +579,7 @@ def test_a_stop_frame_that_never_left_is_not_reported_as_sent(
     world.at(0.3, world.link_down)
     with caplog.at_level(logging.INFO, logger="vcs_edge.daemon"):
         run(world, loop)
-    stop_id = world.protocol.stop.frame_id
-    assert not [m for b in world.buses for _, m in b.sent if m.arbitration_id == stop_id]
+    assert not world.stops()
     daemon = loop.daemon
     events = sorted(Path(daemon.config.events.dir).glob("*fault-bus.npz"))
     assert len(events) == 1 and read_meta(events[0])["reason"] == "FAULT_BUS"
@@ -586,11 +603,7 @@ def test_the_stop_of_a_bus_fault_reaches_the_bus_once_it_is_back(simulate: Simul
     run(world, loop)
     assert loop.reconnects == 1 and loop.daemon.state is DaemonState.FAULT
     assert world.statuses(1, 0.6)  # the new bus works: status frames go out
-    stops = [
-        (t, world.protocol.decode_stop(m))
-        for t, m in world.buses[1].sent
-        if m.arbitration_id == world.protocol.stop.frame_id
-    ]
+    stops = world.stops(1)
     # As soon as the bus works (retries every 10 ms while it does not), the whole schedule:
     # K = 3 copies, 2 ms apart, one alive counter, the fault's reason, mask 0.
     assert [s.reason for _, s in stops] == [StopReason.FAULT_BUS] * 3
@@ -623,11 +636,7 @@ def test_a_collision_stop_that_failed_is_sent_once_the_bus_sends_again(
     run(world, loop)
     daemon = loop.daemon
     assert len(world.buses) == 1  # sends came back before the backoff delay ended: kept
-    stops = [
-        (t, world.protocol.decode_stop(m))
-        for t, m in world.buses[0].sent
-        if m.arbitration_id == world.protocol.stop.frame_id
-    ]
+    stops = world.stops(0)
     assert [s.reason for _, s in stops] == [StopReason.COLLISION] * 3
     assert [s.repeat for _, s in stops] == [0, 1, 2]
     assert all(s.joint_mask == 0b10 for _, s in stops)
@@ -656,12 +665,7 @@ def test_a_reset_drops_a_stop_that_never_reached_a_bus(simulate: Simulate) -> No
     world.at(0.7, lambda: setattr(world, "tx_error", None))
     run(world, loop)
     daemon = loop.daemon
-    stops = [
-        (t, world.protocol.decode_stop(m))
-        for b in world.buses
-        for t, m in b.sent
-        if m.arbitration_id == world.protocol.stop.frame_id
-    ]
+    stops = world.stops()
     assert [s.reason for _, s in stops] == [StopReason.FAULT_BUS] * 3
     assert stops[0][0] >= 0.7
     assert daemon.counts["stops_failed"] == 2 and daemon.counts["stops_dropped"] == 1
