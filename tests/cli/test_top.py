@@ -139,25 +139,34 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def serve() -> Iterator[Callable[[CollectorRegistry], str]]:
-    """Serve a registry over HTTP on a loopback port, as the exporter does; yields its URL."""
+def loopback() -> Iterator[Callable[[Any], str]]:
+    """Keep a started loopback HTTP server until the test ends (then shut it); its metrics URL."""
     servers: list[Any] = []
 
-    def start(reg: CollectorRegistry) -> str:
-        server, _thread = start_http_server(0, addr="127.0.0.1", registry=reg)
+    def keep(server: Any) -> str:
         servers.append(server)
         return f"http://127.0.0.1:{server.server_port}/metrics"
 
-    yield start
+    yield keep
     for server in servers:
         server.shutdown()
         server.server_close()
 
 
 @pytest.fixture
-def serve_body() -> Iterator[Callable[[int, bytes], str]]:
+def serve(loopback: Callable[[Any], str]) -> Callable[[CollectorRegistry], str]:
+    """Serve a registry over HTTP on a loopback port, as the exporter does; gives its URL."""
+
+    def start(reg: CollectorRegistry) -> str:
+        server, _thread = start_http_server(0, addr="127.0.0.1", registry=reg)
+        return loopback(server)
+
+    return start
+
+
+@pytest.fixture
+def serve_body(loopback: Callable[[Any], str]) -> Callable[[int, bytes], str]:
     """An HTTP server that answers every GET with a fixed status and body (not an exporter)."""
-    servers: list[http.server.HTTPServer] = []
 
     def start(status: int, body: bytes) -> str:
         class Handler(http.server.BaseHTTPRequestHandler):
@@ -172,13 +181,9 @@ def serve_body() -> Iterator[Callable[[int, bytes], str]]:
 
         server = http.server.HTTPServer(("127.0.0.1", 0), Handler)
         threading.Thread(target=server.serve_forever, daemon=True).start()
-        servers.append(server)
-        return f"http://127.0.0.1:{server.server_port}/metrics"
+        return loopback(server)
 
-    yield start
-    for server in servers:
-        server.shutdown()
-        server.server_close()
+    return start
 
 
 # --- parsing ---------------------------------------------------------------------------------
