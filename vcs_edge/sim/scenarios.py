@@ -11,7 +11,7 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from vcs_edge.errors import ConfigError
 from vcs_edge.sim.arms import ArmSpec, arm_spec
@@ -36,6 +36,9 @@ from vcs_edge.sim.params import (
 from vcs_edge.sim.run_config import SimConfig
 from vcs_edge.sim.trajectory import Dwell, JointMove, LinearMove, Program
 from vcs_edge.values import REQUIRED, Rule, Spec, convert
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 DWELL = 0.3  # s, at each end of a stroke
 STROKE = 1.2  # s, one linear stroke
@@ -222,6 +225,22 @@ def random_ptp_program(
     return Program(name=f"random-ptp-{seed}", start=tuple(home.tolist()), segments=tuple(segments))
 
 
+def _stroke_program(
+    name: str, start: tuple[float, float, float], end: tuple[float, float, float], profile: Profile
+) -> Program:
+    """A linear stroke from ``start`` to ``end`` and back, with a dwell before each way."""
+    return Program(
+        name=name,
+        start=start,
+        segments=(
+            Dwell(DWELL),
+            LinearMove(end, STROKE, profile),
+            Dwell(DWELL),
+            LinearMove(start, STROKE, profile),
+        ),
+    )
+
+
 def program_for(
     arm: ArmSpec, motion: Motion, position: Position, profile: Profile, program_seed: int = 0
 ) -> Program:
@@ -232,29 +251,11 @@ def program_for(
     if motion is Motion.LEFT_RIGHT:
         left = (x, lay.half_stroke, lay.line_height)
         right = (x, -lay.half_stroke, lay.line_height)
-        return Program(
-            name=f"left-right-{position.value}",
-            start=left,
-            segments=(
-                Dwell(DWELL),
-                LinearMove(right, STROKE, profile),
-                Dwell(DWELL),
-                LinearMove(left, STROKE, profile),
-            ),
-        )
+        return _stroke_program(f"left-right-{position.value}", left, right, profile)
     if motion is Motion.TOP_BOTTOM:
         top = (x, 0.0, lay.vertical_top)
         bottom = (x, 0.0, lay.vertical_bottom)
-        return Program(
-            name=f"top-bottom-{position.value}",
-            start=top,
-            segments=(
-                Dwell(DWELL),
-                LinearMove(bottom, STROKE, profile),
-                Dwell(DWELL),
-                LinearMove(top, STROKE, profile),
-            ),
-        )
+        return _stroke_program(f"top-bottom-{position.value}", top, bottom, profile)
     # pick-and-place between two stations left and right, 0.15 m approach strokes
     x_mid = (lay.nr_x + lay.eos_x) / 2.0
     approach = 0.15
@@ -299,24 +300,22 @@ def obstacle_for(
         # is half a tool length above the TCP, so the lower half of the tool strikes it
         top = lay.line_height + arm.tool_length / 2.0
         center = (x, -arm.tool_radius - sy / 2.0, top - sz / 2.0)
-        touch = (x, 0.0, lay.line_height)
-        return Obstacle(
-            material, center, (sx, sy, sz), insert_time, touch, (0.0, -1.0, 0.0), 2, box_mass
-        )
-    if motion is Motion.TOP_BOTTOM:
+        touch, normal, face = (x, 0.0, lay.line_height), (0.0, -1.0, 0.0), 2
+    elif motion is Motion.TOP_BOTTOM:
         # the TCP comes down onto the box's top face at the middle of the stroke
         top = (lay.vertical_top + lay.vertical_bottom) / 2.0
         center = (x, 0.0, top - sz / 2.0)
-        touch = (x, 0.0, top)
-        return Obstacle(
-            material, center, (sx, sy, sz), insert_time, touch, (0.0, 0.0, -1.0), 4, box_mass
-        )
-    raise ConfigError("pick-and-place has no obstacle placement", key="fixture")
+        touch, normal, face = (x, 0.0, top), (0.0, 0.0, -1.0), 4
+    else:
+        raise ConfigError("pick-and-place has no obstacle placement", key="fixture")
+    return Obstacle(material, center, (sx, sy, sz), insert_time, touch, normal, face, box_mass)
 
 
 # -- overrides ------------------------------------------------------------------------------
 
 Parser = Callable[[str, Any], Any]
+_Record = TypeVar("_Record", bound="DataclassInstance")  # one of the sim's parameter records
+
 
 def _checked(kind: Any, **rule: Any) -> Parser:
     """An override's parser: the shared value check, also taking command-line words."""
@@ -386,6 +385,11 @@ OVERRIDES: dict[str, tuple[str, Parser]] = {
 }
 
 
+def _overridden(base: _Record, values: dict[str, Any], **key_of: str) -> _Record:
+    """``base`` with each field named in ``key_of`` set to its override's value, where given."""
+    return dataclasses.replace(base, **{f: values[k] for f, k in key_of.items() if k in values})
+
+
 def build_config(
     name: str, *, seed: int = 0, rate_hz: float = 1000.0, **overrides: Any
 ) -> SimConfig:
@@ -434,30 +438,30 @@ def build_config(
         direction = (0.0, 1.0, 0.0) if sc.motion is Motion.LEFT_RIGHT else (0.0, 0.0, 1.0)
         ramp = ForceRamp(collision_cycle * cycle + _contact_time_in_cycle(), rate, peak, direction)
 
-    error = arm.model_error
-    if values.get("perfect_model"):
-        error = ModelError.perfect()
-    error = dataclasses.replace(
-        error,
-        payload_error_pct=values.get("payload_error_pct", sc.payload_error_pct),
-        link_mass_pct=values.get("link_mass_error_pct", error.link_mass_pct),
-        link_inertia_pct=values.get("link_inertia_error_pct", error.link_inertia_pct),
-        friction=values.get("friction_model", error.friction),
-        friction_error_pct=values.get("friction_error_pct", error.friction_error_pct),
-        seed=values.get("model_seed", error.seed),
+    error = ModelError.perfect() if values.get("perfect_model") else arm.model_error
+    error = _overridden(
+        dataclasses.replace(error, payload_error_pct=sc.payload_error_pct),  # the preset's
+        values,
+        payload_error_pct="payload_error_pct",
+        link_mass_pct="link_mass_error_pct",
+        link_inertia_pct="link_inertia_error_pct",
+        friction="friction_model",
+        friction_error_pct="friction_error_pct",
+        seed="model_seed",
     )
-    thermal = dataclasses.replace(
+    thermal = _overridden(
         sc.thermal,
-        enabled=values.get("drift", sc.thermal.enabled),
-        time_constant=values.get("drift_time_constant", sc.thermal.time_constant),
-        warm_start=values.get("warm_start", sc.thermal.warm_start),
+        values,
+        enabled="drift",
+        time_constant="drift_time_constant",
+        warm_start="warm_start",
     )
-    sensing = arm.sensing
-    sensing = dataclasses.replace(
-        sensing,
-        noise_std=values.get("noise_std", sensing.noise_std),
-        quantum=values.get("quantum", sensing.quantum),
-        bandwidth_hz=values.get("current_bandwidth_hz", sensing.bandwidth_hz),
+    sensing = _overridden(
+        arm.sensing,
+        values,
+        noise_std="noise_std",
+        quantum="quantum",
+        bandwidth_hz="current_bandwidth_hz",
     )
     category = values.get("stop_category", 0)
     stop = StopReaction(category=StopCategory(category), ignore=values.get("ignore_stop", False))
