@@ -172,7 +172,18 @@ def test_bridge_ignores_bad_crc_and_repeats_and_brakes_on_the_first_valid_stop(
     assert sim.state is ArmState.DRIVES_OFF
 
 
-def _run_cli(argv: list[str]) -> tuple[int, list[dict]]:
+def _sim_bridge(channel: str, *flags: str) -> tuple[int, list[dict]]:
+    """``vcs-edge sim-bridge`` of the ns12 config on a virtual ``channel`` at 250 Hz: its exit
+    code and the JSON lines it printed."""
+    argv = [
+        "sim-bridge",
+        "--config", str(CONFIGS / "ns12.yaml"),
+        "--scenario", SCENARIO,
+        "--interface", "virtual",
+        "--channel", channel,
+        "--rate", "250",
+        *flags,
+    ]  # fmt: skip
     buffer = io.StringIO()
     with redirect_stdout(buffer):
         code = main(argv)
@@ -183,19 +194,7 @@ def _run_cli(argv: list[str]) -> tuple[int, list[dict]]:
 def test_sim_bridge_cli_fast_sends_armed_frames_and_prints_one_json_line() -> None:
     channel = f"bridge-cli-{next(_channels)}"
     with can.Bus(interface="virtual", channel=channel, ignore_config=True) as rx:
-        code, lines = _run_cli(
-            [
-                "sim-bridge",
-                "--config", str(CONFIGS / "ns12.yaml"),
-                "--scenario", SCENARIO,
-                "--interface", "virtual",
-                "--channel", channel,
-                "--rate", "250",
-                "--duration", "0.5",
-                "--fast",
-                "--json",
-            ]
-        )  # fmt: skip
+        code, lines = _sim_bridge(channel, "--duration", "0.5", "--fast", "--json")
         frames = []
         while (msg := rx.recv(0)) is not None:
             frames.append(msg)
@@ -251,18 +250,7 @@ def test_sim_bridge_cli_realtime_brakes_on_a_stop_frame_from_the_bus() -> None:
     thread.start()
     time.sleep(0.05)  # the responder's bus must exist before the first frame
     t0 = time.monotonic()
-    code, lines = _run_cli(
-        [
-            "sim-bridge",
-            "--config", str(CONFIGS / "ns12.yaml"),
-            "--scenario", SCENARIO,
-            "--interface", "virtual",
-            "--channel", channel,
-            "--rate", "250",
-            "--duration", "0.8",
-            "--json",
-        ]
-    )  # fmt: skip
+    code, lines = _sim_bridge(channel, "--duration", "0.8", "--json")
     elapsed = time.monotonic() - t0
     thread.join(5)
     assert code == 0 and seen.is_set()
