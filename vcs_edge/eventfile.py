@@ -22,6 +22,35 @@ SUFFIX = ".npz"
 FLOAT_FIELDS = ("measured", "feedforward", "residue", "s_coll", "s_ident", "m_err", "coll_bias")
 """The event file's float arrays, (N, n) each; the writer packs a row's floats in this order."""
 
+Row = tuple[Any, ...]
+"""One recorded sample, as the daemon's recorder builds it on the per-sample path
+(``EventRecorder.add``): ``(t, values, collision, motion, sensitivity, daemon_state)``, where
+``values`` packs the per-joint floats of :data:`FLOAT_FIELDS` in that order as native doubles
+(``struct``, 8 bytes a value; a quarter of the time ``array('d')`` takes to fill): the
+pre-window holds 2 s of samples at any rate the bus carries, and boxed floats would take about
+five times the memory."""
+
+
+def event_arrays(rows: list[Row], n_joints: int) -> dict[str, Any]:
+    """The event file's arrays from its rows: the one place the format is built."""
+    import numpy as np
+
+    shape = (len(rows), n_joints)
+    values = np.frombuffer(b"".join([r[1] for r in rows]), dtype=float).reshape(
+        len(rows), len(FLOAT_FIELDS), n_joints
+    )
+    arrays: dict[str, Any] = {
+        field: np.ascontiguousarray(values[:, k, :]) for k, field in enumerate(FLOAT_FIELDS)
+    }
+    arrays["t"] = np.array([r[0] for r in rows], dtype=float)
+    arrays["collision"] = np.array([r[2] for r in rows], dtype=bool).reshape(shape)
+    arrays["motion"] = np.array([[m.value for m in r[3]] for r in rows], dtype=np.int8).reshape(
+        shape
+    )
+    arrays["sensitivity"] = np.array([r[4].value for r in rows], dtype=np.int8)
+    arrays["daemon_state"] = np.array([r[5] for r in rows], dtype=np.int8)
+    return arrays
+
 
 def event_files(directory: Path) -> list[Path]:
     """Event files, oldest first (names start with the UTC time)."""

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from vcs_edge.eventfile import FLOAT_FIELDS, SUFFIX, event_files
+from vcs_edge.eventfile import FLOAT_FIELDS, SUFFIX, Row, event_arrays, event_files
 from vcs_edge.fileio import atomic_write
 from vcs_edge.pipeline import Step
 
@@ -91,14 +91,6 @@ class IoWorker:
         except Exception:
             self.failures += 1
             log.exception("background write failed")
-
-
-Row = tuple[Any, ...]
-"""One recorded sample: ``(t, values, collision, motion, sensitivity, daemon_state)``, where
-``values`` packs the per-joint floats of :data:`FLOAT_FIELDS` in that order as native doubles
-(``struct``, 8 bytes a value; a quarter of the time ``array('d')`` takes to fill): the
-pre-window holds 2 s of samples at any rate the bus carries, and boxed floats would take about
-five times the memory."""
 
 
 class _Pending:
@@ -211,21 +203,7 @@ class EventRecorder:
     def _write(self, rows: list[Row], meta: dict[str, Any]) -> Path:
         import numpy as np
 
-        n = self.n_joints
-        shape = (len(rows), n)
-        values = np.frombuffer(b"".join([r[1] for r in rows]), dtype=float).reshape(
-            len(rows), len(FLOAT_FIELDS), n
-        )
-        arrays: dict[str, Any] = {
-            field: np.ascontiguousarray(values[:, k, :]) for k, field in enumerate(FLOAT_FIELDS)
-        }
-        arrays["t"] = np.array([r[0] for r in rows], dtype=float)
-        arrays["collision"] = np.array([r[2] for r in rows], dtype=bool).reshape(shape)
-        arrays["motion"] = np.array(
-            [[m.value for m in r[3]] for r in rows], dtype=np.int8
-        ).reshape(shape)
-        arrays["sensitivity"] = np.array([r[4].value for r in rows], dtype=np.int8)
-        arrays["daemon_state"] = np.array([r[5] for r in rows], dtype=np.int8)
+        arrays = event_arrays(rows, self.n_joints)
 
         wall = float(meta["wall_time"])
         stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(wall)) + f"{wall % 1:.3f}"[1:] + "Z"
