@@ -402,7 +402,7 @@ def test_link_down_is_a_bus_fault_then_reconnect_and_monitoring_resumes(simulate
 
     # Counted: one outage is one bus fault (FAULT_BUS), however many sends failed in it (its
     # stop frame, status frames, a new bus on a link still down), and one reconnect.
-    assert loop.reconnects == 1
+    assert loop.daemon.bus.reconnects == 1
     assert daemon.counts["fault_fault_bus"] == 1 and daemon.counts["bus_faults"] == 1
     assert daemon.counts["send_failures"] > 0  # status frames while the link was down
     assert daemon.counts["stops_failed"] == 1 and daemon.counts["stops_sent"] == 1  # late
@@ -443,7 +443,7 @@ def test_backoff_starts_again_after_a_successful_reconnect(simulate: Simulate) -
     world.at(0.6, world.link_down)
     world.at(0.65, world.link_up)
     run(world, loop)
-    assert loop.reconnects == 2
+    assert loop.daemon.bus.reconnects == 2
     assert world.opens == pytest.approx([0.0, 0.3, 0.7], abs=1e-9)  # 0.1 each time
 
 
@@ -468,7 +468,7 @@ def test_deleted_interface_reconnects_with_exponential_backoff_to_a_new_bus(
     assert world.failed_opens == pytest.approx([0.4, 0.6, 1.0, 1.4, 1.8, 2.2], abs=1e-9)
     delays = [b - a for a, b in itertools.pairwise([0.3, *world.opens[1:]])]
     assert delays == pytest.approx([0.1, 0.2, 0.4, 0.4, 0.4, 0.4, 0.4], abs=1e-9)
-    assert loop.reconnects == 1  # the successful one
+    assert loop.daemon.bus.reconnects == 1  # the successful one
 
     # The old socket stays unbound for ever: it was closed and never touched again.
     old, new = world.buses
@@ -501,7 +501,7 @@ def test_deleted_and_recreated_interface_gets_a_new_bus_at_the_first_attempt(
     world.command(0.5, CommandCode.RESET)
     run(world, loop)
     assert world.opens == pytest.approx([0.0, 0.4], abs=1e-9)
-    assert loop.reconnects == 1
+    assert loop.daemon.bus.reconnects == 1
     old = world.buses[0]
     assert len(world.buses) == 2
     assert old.unbound and old.last_io() == pytest.approx(0.3)
@@ -534,7 +534,7 @@ def test_bus_that_breaks_silently_is_replaced_by_a_new_one(simulate: Simulate) -
     assert old.closed and old.unbound
     assert 0.4 <= world.opens[1] <= 0.5
     assert old.last_io() <= world.opens[1]
-    assert loop.reconnects == 1 and loop.replaced == 1
+    assert loop.daemon.bus.reconnects == 1 and loop.daemon.bus.replaced == 1
     assert world.waited == 0.0  # the broken bus stayed in service during the backoff delay
     # The pending FAULT_INPUT_LOSS stop went out on the new bus at once, with its K copies.
     stops = [
@@ -584,7 +584,7 @@ def test_the_stop_of_a_bus_fault_reaches_the_bus_once_it_is_back(simulate: Simul
     world.at(0.3, world.link_down)
     world.at(0.6, world.link_up)
     run(world, loop)
-    assert loop.reconnects == 1 and loop.daemon.state is DaemonState.FAULT
+    assert loop.daemon.bus.reconnects == 1 and loop.daemon.state is DaemonState.FAULT
     assert world.statuses(1, 0.6)  # the new bus works: status frames go out
     stops = [
         (t, world.protocol.decode_stop(m))

@@ -5,6 +5,7 @@ error frames, with the supervision settings of configs/ns12.yaml."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 from collections import Counter
 from pathlib import Path
@@ -13,7 +14,7 @@ import can
 import pytest
 
 from vcs_edge.config import SupervisionConfig, load_config
-from vcs_edge.daemon.bus_health import OUTAGE_QUIET_S, BusHealth
+from vcs_edge.daemon.bus_health import OUTAGE_QUIET_S, BusHealth, Care
 from vcs_edge.daemon.supervisor import (
     CAN_ERR_BUSOFF,
     CAN_ERR_PROT,
@@ -292,3 +293,57 @@ def test_end_outage_makes_the_next_finding_new() -> None:
     assert rig.bus.finding(T0) is True
     rig.bus.end_outage()
     assert rig.bus.finding(T0 + 0.001) is True
+
+
+# --- the replacement schedule the loop follows (supervise) ----------------------------------
+
+
+def _break(rig: Rig, t: float) -> float:
+    for _ in range(N):
+        rig.fail(t)
+        t += TIMEOUT / (4 * N)
+    assert rig.bus.broken
+    return t
+
+
+def test_a_broken_bus_is_kept_for_the_backoff_delay_then_replaced() -> None:
+    rig = Rig()
+    rig.ok(T0)
+    assert rig.bus.supervise(T0) is Care.PROVEN and rig.bus.reconnects == 1  # the first bus
+    t = _break(rig, T0 + 0.01)
+    assert rig.bus.needs_care()
+    assert rig.bus.supervise(t) is Care.NONE  # the delay starts
+    reopen_at = rig.bus.reopen_at
+    assert reopen_at == pytest.approx(t + SUP.reconnect_min_s)
+    assert rig.bus.supervise(reopen_at - 1e-6) is Care.NONE
+    assert rig.bus.supervise(reopen_at) is Care.REPLACE and rig.bus.replaced == 1
+    rig.bus.lost()
+    assert rig.bus.reopen_at is None and rig.bus.down
+    rig.bus.opened(reopen_at + 0.001)
+    assert rig.bus.needs_care() and rig.bus.supervise(reopen_at + 0.002) is Care.NONE  # unproven
+    rig.ok(reopen_at + 0.003)
+    assert rig.bus.supervise(reopen_at + 0.003) is Care.PROVEN and rig.bus.reconnects == 2
+    assert not rig.bus.needs_care()
+
+
+def test_a_broken_bus_that_sends_again_is_kept_and_the_backoff_starts_again() -> None:
+    rig = Rig()
+    rig.ok(T0)
+    rig.bus.supervise(T0)
+    t = _break(rig, T0 + 0.01)
+    rig.bus.supervise(t)
+    assert rig.bus.reopen_at is not None
+    rig.ok(t + 0.001)  # the link came back up
+    assert rig.bus.supervise(t + 0.001) is Care.NONE and rig.bus.reopen_at is None
+    assert rig.bus.replaced == 0
+    t = _break(rig, t + 0.01)
+    rig.bus.supervise(t)
+    assert rig.bus.reopen_at == pytest.approx(t + SUP.reconnect_min_s)  # reset by the send
+
+
+def test_reconnect_delays_grow_exponentially_up_to_the_maximum() -> None:
+    rig = Rig()
+    delays = [rig.bus.next_delay() for _ in range(12)]
+    assert delays[0] == SUP.reconnect_min_s
+    assert all(b == min(2 * a, SUP.reconnect_max_s) for a, b in itertools.pairwise(delays))
+    assert delays[-1] == SUP.reconnect_max_s

@@ -1,10 +1,11 @@
 """Bus health: the one owner of what the daemon knows about its bus.
 
-It sends every frame the daemon sends (:meth:`BusHealth.transmit`) and judges the bus from the
-sends and from the error frames received. The loop reads the verdict (:attr:`broken`,
-:attr:`works`) to replace a broken bus, and reports what it did (:meth:`lost`,
-:meth:`opened`); the daemon turns a finding into a bus fault (:meth:`take_fault`), as
-python-can's ``BusABC`` keeps the policy and leaves the I/O to the interface.
+It sends every frame the daemon sends (:meth:`BusHealth.transmit`), judges the bus from the
+sends and from the error frames received, and keeps the replacement schedule of a broken bus
+(:meth:`supervise`, with the reconnect backoff). The loop owns the bus object: it asks
+:meth:`supervise` when to replace it and reports what it did (:meth:`lost`, :meth:`opened`);
+the daemon turns a finding into a bus fault (:meth:`take_fault`). As in python-can, where
+``BusABC`` keeps the policy and the interface does the I/O.
 """
 
 from __future__ import annotations
@@ -12,11 +13,18 @@ from __future__ import annotations
 import logging
 from collections import Counter
 from collections.abc import Callable
+from enum import Enum, auto
 
 import can
 
 from vcs_edge.config import SupervisionConfig
-from vcs_edge.daemon.supervisor import ErrorKind, ErrorRate, RateLimitedLog, classify_error_frame
+from vcs_edge.daemon.supervisor import (
+    Backoff,
+    ErrorKind,
+    ErrorRate,
+    RateLimitedLog,
+    classify_error_frame,
+)
 
 log = logging.getLogger("vcs_edge.daemon")
 
@@ -24,6 +32,14 @@ log = logging.getLogger("vcs_edge.daemon")
 # bus sends and has been free of findings this long (the error-rate window), so that an error
 # storm is one fault and one event, not one per status frame.
 OUTAGE_QUIET_S = 1.0
+
+
+class Care(Enum):
+    """What :meth:`BusHealth.supervise` asks of the loop."""
+
+    NONE = auto()
+    PROVEN = auto()  # a new bus sent: the reconnect is complete
+    REPLACE = auto()  # the broken bus's backoff delay is over: open a new one now
 
 
 class BusHealth:
@@ -61,6 +77,11 @@ class BusHealth:
         self._outage_seen = -float("inf")  # the latest finding
         self._pending_fault: str | None = None  # taken by the daemon's next poll
         self._error_rate = ErrorRate()
+        self._backoff = Backoff(supervision.reconnect_min_s, supervision.reconnect_max_s)
+        self.reopen_at: float | None = None  # replace the broken bus then
+        self._probation = False  # a new bus, not yet proven by a successful send
+        self.reconnects = 0  # new buses proven by a send
+        self.replaced = 0  # broken buses replaced without a receive failure
 
     # --- what the loop reports -------------------------------------------------------------
 
@@ -72,15 +93,51 @@ class BusHealth:
         nothing more about the bus."""
         self.down = True
         self.works = False
+        self.reopen_at = None
+        self._probation = False
 
     def opened(self, now: float) -> None:
-        """A new bus is open: judge it afresh."""
+        """A new bus is open: judge it afresh; it is on probation until a send succeeds."""
         self.down = False
         self.works = False
         self.broken = False
         self.broken_reason = ""
         self._fail_run = 0
         self._last_rx = now
+        self._probation = True
+
+    def next_delay(self) -> float:
+        """The next reconnect delay (exponential, ``supervision.reconnect_min_s`` to
+        ``reconnect_max_s``; reset once a new bus is proven)."""
+        return self._backoff.next_delay()
+
+    def needs_care(self) -> bool:
+        return self.broken or self.reopen_at is not None or self._probation
+
+    def supervise(self, now: float) -> Care:
+        """Prove a new bus, or keep a broken one in service for the backoff delay (it may
+        recover: a link set up again) and then have it replaced."""
+        if not self.broken:
+            if self.reopen_at is not None:
+                self.reopen_at = None
+                log.warning("the broken bus works again; it is kept")
+            if self.works:
+                self._backoff.reset()
+                if self._probation:
+                    self._probation = False
+                    self.reconnects += 1
+                    return Care.PROVEN
+            return Care.NONE
+        reopen_at = self.reopen_at
+        if reopen_at is None:
+            delay = self._backoff.next_delay()
+            self.reopen_at = now + delay
+            log.error("%s; a new bus in %.2f s", self.broken_reason, delay)
+            return Care.NONE
+        if now >= reopen_at:
+            self.replaced += 1
+            return Care.REPLACE
+        return Care.NONE
 
     # --- sends -----------------------------------------------------------------------------
 

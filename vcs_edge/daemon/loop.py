@@ -16,8 +16,9 @@ ENODEV is gone: ``recv`` returns ``None`` for ever, every ``send`` fails). The d
 bus from its sends (:attr:`BusHealth.broken`: ``supervision.send_failures_fault`` failed sends
 in a row, or a failed send while nothing was received for ``input_timeout_s``); the loop then
 keeps the broken bus in service for the backoff delay (it may recover: a link set up again) and
-replaces it with a new one if it is still broken. A reconnect counts (:attr:`reconnects`) and
-resets the backoff once a send on the new bus succeeded.
+replaces it with a new one if it is still broken (:meth:`BusHealth.supervise` keeps that
+schedule). A reconnect counts (:attr:`BusHealth.reconnects`) and resets the backoff once a send
+on the new bus succeeded.
 
 WATCHDOG=1 is sent only while the loop is healthy: fewer than :data:`UNHEALTHY_AFTER` internal
 errors in a row, and not holding a broken bus that it is not replacing. Waiting to reconnect is
@@ -41,10 +42,10 @@ from typing import Any, Protocol
 import can
 
 from vcs_edge.config import RobotConfig
+from vcs_edge.daemon.bus_health import Care
 from vcs_edge.daemon.core import Daemon
 from vcs_edge.daemon.events import IoWorker
 from vcs_edge.daemon.socket_buffer import size_receive_buffer
-from vcs_edge.daemon.supervisor import Backoff
 from vcs_edge.daemon.systemd import Notifier, watchdog_interval
 from vcs_edge.daemon.telemetry import Telemetry
 from vcs_edge.errors import BusFault
@@ -142,16 +143,10 @@ class DaemonLoop:
         self.daemon = Daemon(
             config, self._send, worker=worker, wall_clock=wall_clock, persist=persist
         )
-        sup = config.supervision
-        self._backoff = Backoff(sup.reconnect_min_s, sup.reconnect_max_s)
         self._wd_interval = watchdog_interval()
         self._next_wd = 0.0
         self._next_status_line = 0.0
         self._consecutive_errors = 0
-        self._reopen_at: float | None = None  # replace the broken bus then
-        self._probation = False  # a new bus, not yet proven by a successful send
-        self.reconnects = 0
-        self.replaced = 0  # broken buses replaced without a receive failure
         self.iterations = 0
         self._stop_id = self.daemon.protocol.stop.frame_id
         self._stop_sent_at = -math.inf  # clock time the last stop frame was handed to the bus
@@ -242,7 +237,7 @@ class DaemonLoop:
         while not stop.is_set():
             now = clock()
             deadline = daemon.poll_due
-            reopen_at = self._reopen_at
+            reopen_at = daemon.bus.reopen_at
             if reopen_at is not None and reopen_at < deadline:
                 deadline = reopen_at
             timeout = deadline - now
@@ -276,38 +271,20 @@ class DaemonLoop:
                         tele.stop_seen(now, self._stop_sent_at)
                 if done >= tele.next_publish:
                     tele.publish(done)
-            if daemon.bus.broken or self._reopen_at is not None or self._probation:
-                self._supervise_bus(now)
-            self._housekeeping(now)
-
-    def _supervise_bus(self, now: float) -> None:
-        """Prove a new bus, or replace a broken one after the backoff delay."""
-        daemon = self.daemon
-        if not daemon.bus.broken:
-            if self._reopen_at is not None:
-                self._reopen_at = None
-                log.warning("the broken bus works again; it is kept")
-            if daemon.bus.works:
-                self._backoff.reset()
-                if self._probation:
-                    self._probation = False
-                    self.reconnects += 1
+            if daemon.bus.needs_care():
+                care = daemon.bus.supervise(now)
+                if care is Care.PROVEN:
                     log.warning("bus reconnected (state stays %s until RESET)", daemon.state.name)
-            return
-        if self._reopen_at is None:
-            delay = self._backoff.next_delay()
-            self._reopen_at = now + delay
-            log.error("%s; a new bus in %.2f s", daemon.bus.broken_reason, delay)
-            return
-        if now >= self._reopen_at:
-            self.replaced += 1
-            self._reconnect(wait_first=False)
+                elif care is Care.REPLACE:
+                    self._reconnect(wait_first=False)
+            self._housekeeping(now)
 
     def healthy(self) -> bool:
         """Whether the loop feeds the systemd watchdog (see the module docstring)."""
         if self._consecutive_errors >= UNHEALTHY_AFTER:
             return False
-        return not (self._bus is not None and self.daemon.bus.broken and self._reopen_at is None)
+        bus = self.daemon.bus
+        return not (self._bus is not None and bus.broken and bus.reopen_at is None)
 
     def _housekeeping(self, now: float) -> None:
         """Watchdog and STATUS=, only from this loop, only while it is healthy."""
@@ -323,8 +300,6 @@ class DaemonLoop:
         bus already had its delay in service), then with growing delays while opening fails."""
         bus = self._bus
         self._bus = None
-        self._reopen_at = None
-        self._probation = False
         self.daemon.bus_lost(self._clock())
         if bus is not None:
             try:
@@ -334,7 +309,7 @@ class DaemonLoop:
         wait = wait_first
         while not self._stop.is_set():
             if wait:
-                delay = self._backoff.next_delay()
+                delay = self.daemon.bus.next_delay()
                 log.warning("bus down; reconnecting in %.2f s", delay)
                 end = self._clock() + delay
                 while not self._stop.is_set():
@@ -354,7 +329,6 @@ class DaemonLoop:
             except BusFault as exc:
                 log.warning("%s", exc)
                 continue
-            self._probation = True
             self.daemon.bus_opened(self._clock())
             log.warning("new bus open (state stays %s until RESET)", self.daemon.state.name)
             return
