@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import shlex
@@ -135,6 +136,19 @@ def samples_with_request(
         if s.cycle_start:
             cycles += 1
         yield s, bool(s.cycle_start) and cycles == request_cycle
+
+
+def percentile(values: Sequence[float], q: float) -> float:
+    """Nearest rank (the benches' one percentile): the smallest value with at least ``q`` of
+    the values ≤ it."""
+    if not values:
+        raise ValueError("percentile of no values")
+    if not 0.0 <= q <= 1.0:
+        raise ValueError(f"q must be in [0, 1], got {q}")
+    ordered = sorted(values)
+    rank = max(1, math.ceil(q * len(ordered)))
+    return ordered[rank - 1]
+
 
 
 # -- fan-out and files -----------------------------------------------------------------------

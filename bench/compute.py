@@ -85,7 +85,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench.common import git_commit
+from bench.common import git_commit, percentile
 from bench.detector_step import quiet_cli, step_rows, time_floor, time_step, write_csv
 from vcs_edge import _build
 
@@ -131,17 +131,6 @@ REFERENCE_BASELINE = {
 
 
 # ------------------------------------------------------------------ metric helpers (tested)
-
-
-def percentile(values: Sequence[float], q: float) -> float:
-    """Nearest-rank percentile: the smallest value with at least ``q`` of the values ≤ it."""
-    if not values:
-        raise ValueError("percentile of no values")
-    if not 0.0 <= q <= 1.0:
-        raise ValueError(f"q must be in [0, 1], got {q}")
-    ordered = sorted(values)
-    rank = max(1, math.ceil(q * len(ordered)))
-    return ordered[rank - 1]
 
 
 def spread(values: Sequence[float]) -> dict[str, float]:

@@ -50,7 +50,7 @@ from typing import Any
 import can
 from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 
-from bench.common import free_port, virtual_config
+from bench.common import free_port, percentile, virtual_config
 from vcs_edge.config import MetricsConfig, RobotConfig, load_config
 from vcs_edge.daemon import DaemonLoop
 from vcs_edge.frames import Command, CommandCode
@@ -487,18 +487,17 @@ def _frame_cpu_us(cycles: int, with_metrics: bool) -> float:
 def _publish_and_scrape_cpu_us(n: int) -> tuple[float, float, int]:
     """(µs of loop CPU per publication, µs of the server thread's CPU per scrape over HTTP,
     series per scrape), on a daemon that has learned and tripped (every series present)."""
-    from vcs_edge.daemon import Daemon, IoWorker
+    from vcs_edge.daemon.lockstep import LockStep, private_channel
     from vcs_edge.daemon.telemetry import Telemetry
     from vcs_edge.metrics.exporter import Exporter
 
     with tempfile.TemporaryDirectory() as tmp:
-        config = latency_config(Path(tmp), "bench-publish")
-        daemon = Daemon(config, lambda m: None, worker=IoWorker(threaded=False))
-        daemon.start(0.0)
-        script = _Script(config)
-        for m in script.trial():
-            daemon.handle_message(m, m.timestamp)
-            daemon.poll(m.timestamp)
+        config = latency_config(Path(tmp), private_channel("bench-publish"))
+        with LockStep(config) as rig:
+            daemon = rig.start(0.0)
+            for m in _Script(config).trial():
+                rig.controller.send(m)
+                rig.pump(m.timestamp)
         tele = Telemetry(daemon, Exporter("bench", ("127.0.0.1", 0)), 0.25)
         tele.start(0.0)
         try:
@@ -593,15 +592,10 @@ def metrics_cost(repeats: int, cycles: int, trials: int, scrape_hz: float) -> di
         out[f"stop_latency_{mode}"] = {
             "n": len(values),
             "p50_us": statistics.median(values) * 1e6,
-            "p99_us": _pct(values, 0.99) * 1e6,
+            "p99_us": percentile(values, 0.99) * 1e6,
         }
     out["load_average"] = os.getloadavg()[0]
     return out
-
-
-def _pct(values: list[float], q: float) -> float:
-    values = sorted(values)
-    return values[min(len(values) - 1, int(q * len(values)))]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -636,7 +630,7 @@ def main(argv: list[str] | None = None) -> int:
     ):
         print(
             f"  {name:26} p50 {statistics.median(v) * 1e6:7.1f} us   "
-            f"p99 {_pct(v, 0.99) * 1e6:7.1f} us   max {max(v) * 1e6:7.1f} us"
+            f"p99 {percentile(v, 0.99) * 1e6:7.1f} us   max {max(v) * 1e6:7.1f} us"
         )
     load = os.getloadavg()[0]
     print(f"(load average {load:.1f} on {os.cpu_count()} cores while measuring)")

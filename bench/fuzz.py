@@ -6,9 +6,9 @@
 **The robot**: the simulator's left→right run that hits the box (``configs/
 example-left-right-eos.csv``: 250 Hz, 15 s, contact from 9.90 s to the end), played in a loop
 through the default protocol's frames with the cycle counter running on, so it collides once
-every 15 s. **The daemon**: its core in this process (``Daemon.handle_message`` and ``poll`` on
-a simulated clock, the frames' stamps = that clock), ``configs/ns12.yaml`` as shipped (protect
-mode, basic sensitivity). **The PLC** sends a valid RESET 1 s after each stop, as an operator
+every 15 s. **The daemon**: on the lock-step rig (``vcs_edge.daemon.lockstep``, simulated
+clock, the frames' stamps = that clock; unfiltered, so that every fuzz frame reaches the codec),
+``configs/ns12.yaml`` as shipped (protect mode, basic sensitivity). **The PLC** sends a valid RESET 1 s after each stop, as an operator
 would, so that one fault does not end the run.
 
 **Fuzz**: ``RATE`` extra frames per control cycle, each at a random place among the robot's
@@ -27,8 +27,8 @@ frames, of one kind per run:
 **Reported** per kind, against the same run without fuzz: contacts caught (a COLLISION stop in
 [onset, end + 0.1 s]), contacts *covered* (caught, or the robot already stopped by a latched
 stop of any reason), false stops (a COLLISION stop outside every contact), faults by reason,
-fuzz and robot frames, and frames per second through the daemon (the time spent in
-``handle_message`` and ``poll``, over the whole run).
+fuzz and robot frames, and frames per second through the rig (the PLC node's sends and the
+rig's ``pump``, over the whole run; the virtual bus's copies are in it).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ import can
 
 from bench.common import fan_out, virtual_config
 from vcs_edge.config import RobotConfig
-from vcs_edge.daemon import Daemon, IoWorker
+from vcs_edge.daemon.lockstep import LockStep
 from vcs_edge.frames import Command, CommandCode, StopReason
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -196,14 +196,16 @@ def fuzz_run(kind: str | None, loops: int, rate: float = RATE, seed: int = 1) ->
         codec = cfg.codec()
         protocol = cfg.protocol_frames()
         stops: list[tuple[float, StopReason]] = []
-        now = [0.0]
+        now = 0.0
 
-        def send(msg: can.Message) -> None:
+        def record_stop(msg: can.Message) -> None:
             if msg.arbitration_id == protocol.stop.frame_id and msg.data[1] >> 4 == 0:
-                stops.append((now[0], protocol.decode_stop(msg).reason))
+                stops.append((now, protocol.decode_stop(msg).reason))
 
-        daemon = Daemon(cfg, send, worker=IoWorker(threaded=False), persist=False)
-        daemon.start(0.0)
+        # Unfiltered: the fuzz frames with IDs of no message must reach the codec.
+        rig = LockStep(cfg, persist=False, on_send=record_stop, filtered=False)
+        daemon = rig.start(0.0)
+        plc = rig.controller
         fuzzer = Fuzzer(kind, cfg, seed) if kind else None
         rnd = random.Random(seed + 1000)
         reset_at: float | None = None
@@ -213,39 +215,43 @@ def fuzz_run(kind: str | None, loops: int, rate: float = RATE, seed: int = 1) ->
         windows = contacts(run, loops)
         next_window = 0
         logging.getLogger("vcs_edge").setLevel(logging.CRITICAL)  # counted, not printed
-        busy = 0.0  # time inside the daemon
-        for k, t, i in robot(run, loops):
-            now[0] = t
-            genuine = codec.encode_cycle(run.measured[i], run.feedforward[i], counter=k,
-                                         armed=True, cycle_start=run.cycle_start[i], t=t)
-            frames = list(genuine)
-            if fuzzer is not None:
-                extra = fuzzer.frames(k % 64, t, genuine, rate)
-                for msg in extra:
-                    if fuzzer.kind == "armed":
-                        frames.insert(0, msg)  # before the genuine frames
-                    else:
-                        frames.insert(rnd.randrange(len(frames) + 1), msg)
-                fuzz_frames += len(extra)
-            robot_frames += len(genuine)
-            if next_window < len(windows) and t >= windows[next_window][0]:
-                latched_at_onset.append(daemon.state.name in ("COLLISION", "FAULT"))
-                next_window += 1
-            n_stops = len(stops)
-            t0 = time.perf_counter()
-            for msg in frames:
-                daemon.handle_message(msg, t)
-            daemon.poll(t)
-            busy += time.perf_counter() - t0
-            if len(stops) > n_stops:
-                reset_at = t + RESET_AFTER_S
-            if reset_at is not None and t >= reset_at:
-                cmd_counter = (cmd_counter + 1) % 16
-                reset = protocol.encode_command(Command(CommandCode.RESET, 0, cmd_counter))
-                reset.timestamp = t
-                daemon.handle_message(reset, t)
-                reset_at = None
-        daemon.shutdown(now[0])
+        busy = 0.0  # time inside the rig
+        with rig:
+            for k, t, i in robot(run, loops):
+                now = t
+                genuine = codec.encode_cycle(run.measured[i], run.feedforward[i], counter=k,
+                                             armed=True, cycle_start=run.cycle_start[i], t=t)
+                frames = list(genuine)
+                if fuzzer is not None:
+                    extra = fuzzer.frames(k % 64, t, genuine, rate)
+                    for msg in extra:
+                        if fuzzer.kind == "armed":
+                            frames.insert(0, msg)  # before the genuine frames
+                        else:
+                            frames.insert(rnd.randrange(len(frames) + 1), msg)
+                    fuzz_frames += len(extra)
+                robot_frames += len(genuine)
+                if next_window < len(windows) and t >= windows[next_window][0]:
+                    latched_at_onset.append(daemon.state.name in ("COLLISION", "FAULT"))
+                    next_window += 1
+                n_stops = len(stops)
+                t0 = time.perf_counter()
+                for msg in frames:
+                    plc.send(msg)
+                rig.pump(t)
+                busy += time.perf_counter() - t0
+                if len(stops) > n_stops:
+                    reset_at = t + RESET_AFTER_S
+                if reset_at is not None and t >= reset_at:
+                    cmd_counter = (cmd_counter + 1) % 16
+                    reset = protocol.encode_command(Command(CommandCode.RESET, 0, cmd_counter))
+                    reset.timestamp = t
+                    plc.send(reset)
+                    rig.pump(t)
+                    reset_at = None
+                while plc.recv(0) is not None:  # the daemon's own frames: read, not kept
+                    pass
+            daemon.shutdown(now)
     caught = covered = 0
     for (onset, end), latched in zip(windows, latched_at_onset, strict=True):
         inside = [r for s, r in stops if onset <= s <= end + 0.1]

@@ -41,15 +41,25 @@ class LockStep:
 
     The daemon writes its files synchronously (no I/O thread: a step is complete when it
     returns). With :attr:`telemetry`, :meth:`pump` times the daemon's calls in wall time, as
-    the receive loop does.
+    the receive loop does. ``on_send`` sees every frame the daemon sends, as it sends it;
+    ``filtered=False`` hands the daemon every frame on the channel, not only those its receive
+    filters pass (a fuzz test of the codec's own checks).
     """
 
-    def __init__(self, config: RobotConfig, *, persist: bool = True) -> None:
+    def __init__(
+        self,
+        config: RobotConfig,
+        *,
+        persist: bool = True,
+        on_send: Callable[[can.Message], object] | None = None,
+        filtered: bool = True,
+    ) -> None:
         self.config = config
         self.protocol = config.protocol_frames()
         self._persist = persist
+        self._on_send = on_send
         self._buses: list[can.BusABC] = []
-        self.daemon_bus = self.node(can_filters=receive_filters(config))
+        self.daemon_bus = self.node(can_filters=receive_filters(config) if filtered else None)
         self.controller = self.node(preserve_timestamps=True)
         """The robot controller's node: its frames keep the stamps the caller gives them."""
         self.telemetry: Telemetry | None = None
@@ -76,6 +86,8 @@ class LockStep:
         self.daemon_bus.send(msg)
         if msg.arbitration_id == self._stop_id:
             self.stop_sent_at = time.perf_counter()
+        if self._on_send is not None:
+            self._on_send(msg)
 
     def start(self, now: float = 0.0) -> Daemon:
         self.daemon.start(now)
