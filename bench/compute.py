@@ -517,13 +517,14 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
 def section_latency(report: Report, trials: int, echo_n: int, cpu_s: float) -> None:
     import logging
 
-    from bench.daemon_latency import cpu_share, daemon_latency, echo_latency
+    from bench.daemon_latency import cpu_breakdown, daemon_latency, echo_latency
 
     logging.disable(logging.CRITICAL)  # the stop path logs a warning per trial
     try:
         lat, lat_cpu = daemon_latency(trials)
         echo = echo_latency(echo_n)
-        share, cycles = cpu_share(cpu_s)
+        cpu = cpu_breakdown(cpu_s)
+        share, cycles = cpu.loop, cpu.cycles
     finally:
         logging.disable(logging.NOTSET)
     d, e, c = spread(lat), spread(echo), spread(lat_cpu)
@@ -551,7 +552,7 @@ def section_latency(report: Report, trials: int, echo_n: int, cpu_s: float) -> N
     report.details["cpu_share_1khz"] = {"share": share, "cycles": cycles, "seconds": cpu_s}
     report.add(
         Figure(
-            "cpu_share_1khz_pct", "CPU, 1 kHz × 6 j (daemon_latency.cpu_share)", "% of a core",
+            "cpu_share_1khz_pct", "CPU, 1 kHz × 6 j (daemon_latency.cpu_breakdown)", "% of a core",
             share * 100, None, "", note="loop thread, 4,000 frames/s",
         )
     )

@@ -11,33 +11,20 @@ measurement); sample time is simulated, so each trial (warm-up, contact, RESET) 
 The baseline is a bare python-can echo measured the same way in the same run: ``recv`` returns
 a frame, ``send`` of a reply returns.
 
-**CPU share**: the same loop in real time with a controller sending 6 joints at 1 kHz (4 frames
-per cycle); the loop thread's own CPU time (its POSIX thread CPU clock) over the wall time. The
-controller's CPU is never in it. Two buses, side by side:
-
-* ``virtual``: python-can's in-process virtual bus, the controller a thread of the same process
-  (the figure reported since the first release). The loop thread's share includes the virtual
-  bus's ``recv`` (a locked queue), which is the daemon's cost on that bus.
-* ``socket``: the controller in a separate process, frames crossing over a Unix datagram socket
-  as SocketCAN's 16-byte ``struct can_frame``; ``recv`` is ``select`` + ``recv`` + the frame
-  parse, as python-can's socketcan interface does it (kernel filters assumed). No GIL is shared
-  with the sender: the nearest to a daemon on SocketCAN that runs without a CAN interface.
-
-For each: the loop thread's share, the part of it inside ``bus.recv`` (timed with two
-``time.thread_time`` calls per ``recv``, which adds ~0.5 % of a core here), the sender's CPU (a
-thread of this process or another process) and this process's total.
+**CPU share**: the same loop in real time with a controller thread sending 6 joints at 1 kHz
+(4 frames per cycle) on the virtual bus; the loop thread's own CPU time (its POSIX thread CPU
+clock) over the wall time, the part of it inside ``bus.recv`` (two ``time.thread_time`` calls
+per ``recv``, ~0.5 % of a core), the sender thread's CPU and this process's total. The
+loop's share includes the virtual bus's ``recv`` (a locked queue), the daemon's cost on that
+bus; SocketCAN's is measured by the HIL suite (docs/testing.md).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import multiprocessing
 import os
-import select
-import socket
 import statistics
-import struct
 import tempfile
 import threading
 import time
@@ -48,10 +35,9 @@ from pathlib import Path
 from typing import Any
 
 import can
-from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 
 from bench.common import free_port, percentile, virtual_config
-from vcs_edge.config import MetricsConfig, RobotConfig, load_config
+from vcs_edge.config import MetricsConfig, RobotConfig
 from vcs_edge.daemon import DaemonLoop
 from vcs_edge.frames import Command, CommandCode
 
@@ -208,65 +194,12 @@ def echo_latency(n: int) -> list[float]:
 class CpuShare:
     """Shares of one core over the wall time of a :func:`cpu_breakdown` run."""
 
-    bus: str
     loop: float  # the daemon's loop thread: its thread CPU clock
     recv: float  # of which inside bus.recv
-    sender: float  # the controller (a thread here, or another process)
-    process: float  # this process, all threads (the sender's thread too on "virtual")
+    sender: float  # the controller thread
+    process: float  # this process, all threads (the sender's too)
     cycles: int
     seconds: float
-
-
-_TS = struct.Struct("=d")
-_EFF, _RTR, _ERR = 0x8000_0000, 0x4000_0000, 0x2000_0000
-
-
-class _SocketBus(can.BusABC):
-    """A SocketCAN stand-in across processes: a Unix datagram socket bound to ``rx_path``
-    receives 16-byte ``struct can_frame`` records (+ the sender's timestamp, as SocketCAN's
-    SO_TIMESTAMPNS would give); ``send`` goes to ``tx_path``. Frames are assumed filtered by the
-    kernel (the sender sends only the daemon's frames), as on SocketCAN."""
-
-    def __init__(self, rx_path: str, tx_path: str, **kwargs: Any) -> None:
-        if os.path.exists(rx_path):
-            os.unlink(rx_path)  # a reconnect: the old socket is closed
-        self.socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.socket.bind(rx_path)
-        self._tx = tx_path
-        self.channel_info = f"unix:{rx_path}"
-        super().__init__(channel=rx_path, **kwargs)
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        ready, _, _ = select.select([self.socket], [], [], timeout)
-        if not ready:
-            return None, True
-        record = self.socket.recv(64)
-        can_id, dlc, _flags, data = dissect_can_frame(record[:16])
-        (stamp,) = _TS.unpack_from(record, 16)
-        msg = can.Message(
-            timestamp=stamp,
-            arbitration_id=can_id & 0x1FFF_FFFF,
-            is_extended_id=bool(can_id & _EFF),
-            is_remote_frame=bool(can_id & _RTR),
-            is_error_frame=bool(can_id & _ERR),
-            dlc=dlc,
-            data=data,
-            channel=self.channel_info,
-            is_rx=True,
-        )
-        return msg, True
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        try:
-            self.socket.sendto(
-                build_can_frame(msg) + _TS.pack(msg.timestamp), socket.MSG_DONTWAIT, self._tx
-            )
-        except OSError as exc:
-            raise can.CanOperationError(f"send failed: {exc}") from exc
-
-    def shutdown(self) -> None:
-        super().shutdown()
-        self.socket.close()
 
 
 class _RecvTimer:
@@ -307,115 +240,45 @@ def _paced(seconds: float, send_cycle: Callable[[int], None]) -> int:
     return k
 
 
-def _socket_controller(rx_path: str, sink: socket.socket, seconds: float, conn: Any) -> None:
-    """The controller process of the ``socket`` run: 1 kHz x 4 frames to ``rx_path``; drains
-    the daemon's frames from ``sink``. Reports (cycles, its CPU time, wall time)."""
-    config = load_config(ROOT / "configs" / "ns12.yaml")
-    records = [[build_can_frame(m) + _TS.pack(0.0) for m in ms] for ms in _cycles(config)]
-    out = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-
-    def drain() -> None:
-        try:
-            while True:
-                sink.recv(64, socket.MSG_DONTWAIT)
-        except BlockingIOError:
-            pass
-
-    def send_cycle(k: int) -> None:
-        for record in records[k % 64]:
-            out.sendto(record, rx_path)  # blocking: a late daemon delays, never drops
-        drain()
-
-    conn.send("ready")
-    while not conn.poll(0.001):
-        drain()
-    conn.recv()
-    cpu0, t0 = time.process_time(), time.perf_counter()
-    k = _paced(seconds, send_cycle)
-    conn.send((k, time.process_time() - cpu0, time.perf_counter() - t0))
-
-
-def cpu_breakdown(
-    seconds: float, bus: str = "virtual", metrics_port: int | None = None
-) -> CpuShare:
-    """Run the real loop for ``seconds`` at 1 kHz x 6 joints on ``bus`` ("virtual" or
-    "socket", see the module docstring) and measure who spends what."""
+def cpu_breakdown(seconds: float) -> CpuShare:
+    """Run the real loop for ``seconds`` at 1 kHz x 6 joints on the virtual bus, a controller
+    thread sending, and measure who spends what."""
     with tempfile.TemporaryDirectory() as tmp:
-        config = latency_config(Path(tmp), "bench-cpu", metrics_port)
+        config = latency_config(Path(tmp), "bench-cpu")
         timers: list[_RecvTimer] = []
-        rx_path, tx_path = os.path.join(tmp, "daemon.sock"), os.path.join(tmp, "plc.sock")
 
         def factory(cfg: RobotConfig, filters: list[Any]) -> Any:
-            if bus == "virtual":
-                inner = can.Bus(
-                    interface="virtual",
-                    channel="bench-cpu",
-                    ignore_config=True,
-                    can_filters=filters,
-                )
-            else:
-                inner = _SocketBus(rx_path, tx_path, can_filters=filters)
+            inner = can.Bus(
+                interface="virtual", channel="bench-cpu", ignore_config=True, can_filters=filters
+            )
             timers.append(_RecvTimer(inner))
             return timers[-1]
 
         loop = DaemonLoop(config, bus_factory=factory)
         runner = threading.Thread(target=loop.run, name="daemon-loop")
-        if bus == "virtual":
-            plc = can.Bus(interface="virtual", channel="bench-cpu", ignore_config=True)
-            frames = _cycles(config)
-            runner.start()
-            time.sleep(0.5)
-            clock = time.pthread_getcpuclockid(runner.ident or 0)
-            recv0 = sum(t.cpu for t in timers)
-            cpu0, proc0, t0 = time.clock_gettime(clock), time.process_time(), time.perf_counter()
-            sender0 = time.thread_time()
+        plc = can.Bus(interface="virtual", channel="bench-cpu", ignore_config=True)
+        frames = _cycles(config)
+        runner.start()
+        time.sleep(0.5)
+        clock = time.pthread_getcpuclockid(runner.ident or 0)
+        recv0 = sum(t.cpu for t in timers)
+        cpu0, proc0, t0 = time.clock_gettime(clock), time.process_time(), time.perf_counter()
+        sender0 = time.thread_time()
 
-            def send_cycle(k: int) -> None:
-                for m in frames[k % 64]:
-                    plc.send(m)
+        def send_cycle(k: int) -> None:
+            for m in frames[k % 64]:
+                plc.send(m)
 
-            cycles = _paced(seconds, send_cycle)
-            sender = time.thread_time() - sender0
-        elif bus == "socket":
-            sink = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-            sink.bind(tx_path)  # before the daemon's first status frame
-            ctx = multiprocessing.get_context("spawn")
-            conn, child_conn = ctx.Pipe()
-            child = ctx.Process(
-                target=_socket_controller,
-                args=(rx_path, sink, seconds, child_conn),
-                daemon=True,
-            )
-            child.start()
-            if not conn.poll(60) or conn.recv() != "ready":
-                raise RuntimeError("the controller process did not start")
-            runner.start()
-            time.sleep(0.5)
-            clock = time.pthread_getcpuclockid(runner.ident or 0)
-            recv0 = sum(t.cpu for t in timers)
-            cpu0, proc0, t0 = time.clock_gettime(clock), time.process_time(), time.perf_counter()
-            conn.send("go")
-            cycles, sender, _ = conn.recv()
-        else:
-            raise ValueError(f"unknown bus {bus!r}")
+        cycles = _paced(seconds, send_cycle)
+        sender = time.thread_time() - sender0
         cpu = time.clock_gettime(clock) - cpu0
         proc = time.process_time() - proc0
         wall = time.perf_counter() - t0
         recv = sum(t.cpu for t in timers) - recv0
         loop.request_stop()
         runner.join()
-        if bus == "virtual":
-            plc.shutdown()
-        else:
-            child.join(10)
-            sink.close()
-        return CpuShare(bus, cpu / wall, recv / wall, sender / wall, proc / wall, cycles, wall)
-
-
-def cpu_share(seconds: float, bus: str = "virtual") -> tuple[float, int]:
-    """Loop-thread CPU time / wall time at 1 kHz x 6 joints, and the cycles sent."""
-    r = cpu_breakdown(seconds, bus)
-    return r.loop, r.cycles
+        plc.shutdown()
+        return CpuShare(cpu / wall, recv / wall, sender / wall, proc / wall, cycles, wall)
 
 
 _SCRAPER = """
@@ -620,8 +483,7 @@ def main(argv: list[str] | None = None) -> int:
     trials = 40 if args.quick else 200
     lat, lat_cpu = daemon_latency(trials)
     echo = echo_latency(2000 if args.quick else 10000)
-    cpu_s = 4.0 if args.quick else 20.0
-    shares = [cpu_breakdown(cpu_s, bus) for bus in ("virtual", "socket")]
+    share = cpu_breakdown(4.0 if args.quick else 20.0)
     print(f"stop-path latency on the virtual bus ({len(lat)} collisions; recv -> stop sent):")
     for name, v in (
         ("daemon (wall time)", lat),
@@ -634,14 +496,12 @@ def main(argv: list[str] | None = None) -> int:
         )
     load = os.getloadavg()[0]
     print(f"(load average {load:.1f} on {os.cpu_count()} cores while measuring)")
-    print("CPU share at 1 kHz x 6 joints (4 frames/cycle), % of one core:")
-    for r in shares:
-        sender = "thread" if r.bus == "virtual" else "process"
-        print(
-            f"  {r.bus:7} bus: loop thread {r.loop * 100:5.1f} %  (in recv {r.recv * 100:4.1f} %, "
-            f"the rest {(r.loop - r.recv) * 100:4.1f} %)   sender {sender} {r.sender * 100:4.1f} %"
-            f"   this process {r.process * 100:5.1f} %   ({r.cycles} cycles)"
-        )
+    print(
+        f"CPU share at 1 kHz x 6 joints (4 frames/cycle), % of one core: loop thread "
+        f"{share.loop * 100:5.1f} %  (in recv {share.recv * 100:4.1f} %, the rest "
+        f"{(share.loop - share.recv) * 100:4.1f} %)   sender thread {share.sender * 100:4.1f} %"
+        f"   this process {share.process * 100:5.1f} %   ({share.cycles} cycles)"
+    )
     return 0
 
 

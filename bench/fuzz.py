@@ -8,8 +8,8 @@ example-left-right-eos.csv``: 250 Hz, 15 s, contact from 9.90 s to the end), pla
 through the default protocol's frames with the cycle counter running on, so it collides once
 every 15 s. **The daemon**: on the lock-step rig (``vcs_edge.daemon.lockstep``, simulated
 clock, the frames' stamps = that clock; unfiltered, so that every fuzz frame reaches the codec),
-``configs/ns12.yaml`` as shipped (protect mode, basic sensitivity). **The PLC** sends a valid RESET 1 s after each stop, as an operator
-would, so that one fault does not end the run.
+``configs/ns12.yaml`` as shipped (protect mode, basic sensitivity). **The PLC** sends a valid
+RESET 1 s after each stop, as an operator would, so that one fault does not end the run.
 
 **Fuzz**: ``RATE`` extra frames per control cycle, each at a random place among the robot's
 frames, of one kind per run:
