@@ -58,7 +58,6 @@ import time
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -343,7 +342,7 @@ class _Watch:
         ]
 
 
-def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) -> dict[str, Any]:
+def run_one(spec: RunSpec, params: DetectorParams) -> dict[str, Any]:
     """Stream one run through both detectors; returns its JSON-ready result."""
     from vcs_edge.sim import Simulation
 
@@ -359,7 +358,6 @@ def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) 
     contact_samples = 0
     request_t: float | None = None
     n_samples = round(spec.duration_s * spec.rate_hz)
-    next_partial = 600.0
 
     def result(sim_s: float, complete: bool) -> dict[str, Any]:
         modes = {
@@ -395,21 +393,14 @@ def run_one(spec: RunSpec, params: DetectorParams, partial: Path | None = None) 
             basic.record(t, db)
             adaptive.record(t, da)
             drift.append([round(t, 3), *(round(f, 5) for f in thermal.factors(t))])
-            if partial is not None and t >= next_partial:
-                next_partial += 600.0
-                write_json(partial, result(t, complete=False), compact=True)
     for w in watches.values():
         assert w.context is not None
         w.context.finish()
-    out = result(n_samples / spec.rate_hz, complete=True)
-    if partial is not None:
-        write_json(partial, out, compact=True)
-    return out
+    return result(n_samples / spec.rate_hz, complete=True)
 
 
-def _job(args: tuple[RunSpec, DetectorParams, str | None]) -> dict[str, Any]:
-    spec, params, partial = args
-    return run_one(spec, params, Path(partial) if partial else None)
+def _job(args: tuple[RunSpec, DetectorParams]) -> dict[str, Any]:
+    return run_one(*args)
 
 
 # -- merging --------------------------------------------------------------------------------
@@ -900,9 +891,6 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
             args.seed,
             arm=args.robot,
         )
-    if args.only:
-        wanted = set(args.only.split(","))
-        specs = [s for s in specs if s.run_id in wanted]
     started, wall0 = utc_now(), time.perf_counter()
     runs = fan_out(_restart_job, [(s, params) for s in specs], args.workers)
     result: dict[str, Any] = {
@@ -949,7 +937,6 @@ def _head(args: argparse.Namespace, command: str, started: Any, wall: float) -> 
     """The result's first keys, the soak's and the restart's alike."""
     return {
         **run_metadata(command, started, wall),
-        "note": args.note,
         "workers": args.workers,
         "rate_hz": args.rate,
         "rearm_s": REARM_S,
@@ -1083,29 +1070,8 @@ def main(argv: list[str] | None = None) -> int:
         "--plot-dir", type=Path, default=None, help="directory of the figures (full: docs/img)"
     )
     parser.add_argument(
-        "--partial-dir",
-        type=Path,
-        default=None,
-        help="each run also writes its result so far here every 600 sim s",
-    )
-    parser.add_argument(
         "--replot", type=Path, default=None, help="only redraw the figures from this result JSON"
     )
-    parser.add_argument(
-        "--only", default=None, help="run only these run ids of the plan (e.g. r2,r3)"
-    )
-    parser.add_argument(
-        "--from-partials",
-        type=Path,
-        default=None,
-        help="assemble the result from the run files of an interrupted --partial-dir run",
-    )
-    parser.add_argument(
-        "--started-utc",
-        default=None,
-        help="with --from-partials: when the runs were launched (ISO time), for the wall time",
-    )
-    parser.add_argument("--note", default=None, help="free text stored in the result")
     parser.add_argument(
         "--restart-cold",
         action="store_true",
@@ -1144,32 +1110,12 @@ def main(argv: list[str] | None = None) -> int:
         specs = plan_runs(2 * 27.0 / 3600.0, 2, args.rate, 5.0, args.seed, args.robot)
     else:
         specs = plan_runs(args.hours, args.runs, args.rate, args.trace_every, args.seed, args.robot)
-    if args.only:
-        wanted = set(args.only.split(","))
-        specs = [s for s in specs if s.run_id in wanted]
     out = args.out if args.out is not None or args.quick else named(OUT, args.robot)
     plot_dir = args.plot_dir if args.plot_dir is not None or args.quick else IMG_BIAS.parent
     img_bias, img_margin = named(IMG_BIAS, args.robot).name, named(IMG_MARGIN, args.robot).name
-
-    partial = args.partial_dir
-    if args.from_partials is not None:
-        # the runs so far: each file holds its run's result at its last 600-s checkpoint
-        files = sorted(args.from_partials.glob("r*.json"), key=lambda f: int(f.stem[1:]))
-        runs = [json.loads(f.read_text()) for f in files]
-        t_end = max(f.stat().st_mtime for f in files)
-        t_start = min(f.stat().st_mtime - r["wall_s"] for f, r in zip(files, runs, strict=True))
-        if args.started_utc:
-            # the file times only know when each run's timer started, after its sim was built
-            t_start = datetime.fromisoformat(args.started_utc).timestamp()
-        started = datetime.fromtimestamp(t_start, UTC)
-        wall = t_end - t_start
-        specs = [RunSpec(**r["spec"]) for r in runs]
-        args.rate = specs[0].rate_hz
-    else:
-        jobs = [(s, params, str(partial / f"{s.run_id}.json") if partial else None) for s in specs]
-        started, wall0 = utc_now(), time.perf_counter()
-        runs = fan_out(_job, jobs, args.workers)
-        wall = time.perf_counter() - wall0
+    started, wall0 = utc_now(), time.perf_counter()
+    runs = fan_out(_job, [(s, params) for s in specs], args.workers)
+    wall = time.perf_counter() - wall0
 
     result: dict[str, Any] = {
         **_head(args, command, started, wall),
