@@ -202,6 +202,16 @@ def pyplot() -> Any:
     return plt
 
 
+def new_figure(size: tuple[float, float], layout: Any = "constrained") -> Any:
+    """A matplotlib Figure outside pyplot (nothing to close: it goes with its last reference)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout=layout)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def save_figure(fig: Any, path: Path, dpi: int) -> None:
     """Lay ``fig`` out tight, write it to ``path`` and free it."""
     fig.tight_layout()

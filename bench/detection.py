@@ -54,7 +54,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines import momentum
-from bench.common import cached_json, fan_out, git_commit, machine
+from bench.common import cached_json, fan_out, git_commit, machine, new_figure
 from vcs_edge.detector import DEFAULT, BatchResult, Detector, DetectorParams
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -929,21 +929,12 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _new_figure(size: tuple[float, float]) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
 def _plot_materials(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -> Path:
     """Fig. 15: the measured current during the contact with each material (joints 2, 3, 5,
     the axes of the vertical move), time from the first contact, adaptive detection marked."""
     seed = plan.seeds[0]
     joints = (2, 3, 5)
-    fig = _new_figure((11.0, 3.6))
+    fig = new_figure((11.0, 3.6))
     axes = fig.subplots(1, len(joints), sharex=True)
     colors = {"cardboard": "#8c564b", "polystyrene": "#17becf", "foam": "#bcbd22"}
     for name in plan.materials:
@@ -979,7 +970,7 @@ def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
     """Detection time per method and scenario: median bars, min–max whiskers, misses noted."""
     scen = report["scenarios"]
     names = list(scen)
-    fig = _new_figure((max(7.0, 1.5 * len(names) + 2.0), 4.2))
+    fig = new_figure((max(7.0, 1.5 * len(names) + 2.0), 4.2))
     ax = fig.add_subplot()
     width = 0.8 / len(METHODS)
     for i, m in enumerate(METHODS):
@@ -1021,7 +1012,6 @@ def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    global CACHE_DIR
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="CI smoke: 250 Hz, 1 seed, 3 scenarios")
     ap.add_argument(
@@ -1046,9 +1036,7 @@ def main(argv: list[str] | None = None) -> int:
         help="PNG directory (full run: docs/img; --quick: a temporary directory)",
     )
     ap.add_argument("--no-cache", action="store_true")
-    ap.add_argument("--cache-dir", type=Path, default=None, help=f"default {CACHE_DIR}")
     ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--no-closed-loop", action="store_true")
     ap.add_argument(
         "--fixed-model",
         action="store_true",
@@ -1069,8 +1057,6 @@ def main(argv: list[str] | None = None) -> int:
         from vcs_edge.sim.arms import arm_spec
 
         plan = replace(plan, arm=arm_spec(args.robot).name)
-    if args.no_closed_loop:
-        plan = replace(plan, closed_loop=False)
     if args.fixed_model:
         plan = replace(plan, vary_model=False)
     out_dir = Path(tempfile.mkdtemp(prefix="vcs-detection-")) if args.quick else None
@@ -1078,8 +1064,6 @@ def main(argv: list[str] | None = None) -> int:
     json_path = args.json or (out_dir / results.name if out_dir else results)
     img_dir = args.img_dir or (out_dir if out_dir else IMG_DIR)
     cache = not args.no_cache
-    if args.cache_dir is not None:
-        CACHE_DIR = args.cache_dir  # read by the workers, which fork after this
 
     report = evaluate(plan, workers=args.workers, cache=cache)
     if not args.no_plots:

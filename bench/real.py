@@ -50,7 +50,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines.constant import filtered_residue
-from bench.common import command_line, parse_set, trip_decision, write_json
+from bench.common import command_line, new_figure, parse_set, trip_decision, write_json
 from vcs_edge.detector import (
     DEFAULT,
     BatchResult,
@@ -368,15 +368,6 @@ _MOTION_SHADE = {
 }
 
 
-def _new_figure(size: tuple[float, float], layout: Any = "constrained") -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=size, layout=layout)
-
-
 def event_figure(run: Run, event: CollisionEvent, labels: Labels, title: str, path: Path,
                  before_s: float = 1.0, after_s: float = 1.0) -> Path:
     """Per joint |R|, the threshold, motion-state shading, trips, label windows around one
@@ -385,7 +376,7 @@ def event_figure(run: Run, event: CollisionEvent, labels: Labels, title: str, pa
     hi = int(np.searchsorted(run.t, event.t + after_s))
     t = run.t[lo:hi]
     n = run.abs_residue.shape[1]
-    fig = _new_figure((8.0, 1.25 * n + 0.8), layout=None)  # constrained layout: 1 s a figure
+    fig = new_figure((8.0, 1.25 * n + 0.8), layout=None)  # constrained layout: 1 s a figure
     fig.subplots_adjust(left=0.09, right=0.98, top=1 - 0.35 / fig.get_figheight(),
                         bottom=0.45 / fig.get_figheight(), hspace=0.15)
     axes = fig.subplots(n, 1, sharex=True)
@@ -431,7 +422,7 @@ def event_figure(run: Run, event: CollisionEvent, labels: Labels, title: str, pa
 def overview_figure(run: Run, labels: Labels, title: str, path: Path) -> Path:
     """The whole log for one method: per joint |R| and the threshold, windows and events."""
     n = run.abs_residue.shape[1]
-    fig = _new_figure((11.0, 1.1 * n + 0.8), layout=None)
+    fig = new_figure((11.0, 1.1 * n + 0.8), layout=None)
     fig.subplots_adjust(left=0.07, right=0.99, top=1 - 0.35 / fig.get_figheight(),
                         bottom=0.45 / fig.get_figheight(), hspace=0.15)
     axes = np.atleast_1d(fig.subplots(n, 1, sharex=True))
@@ -457,7 +448,7 @@ def summary_figure(results: dict[str, Any], labels: Labels, path: Path, *,
                    title: str = "") -> Path:
     """A timeline per method and log: label windows, caught events, false stops. Event times
     and windows only, no samples."""
-    fig = _new_figure((10.0, 0.55 * 2 * len(results) + 1.2))
+    fig = new_figure((10.0, 0.55 * 2 * len(results) + 1.2))
     ax = fig.add_subplot()
     lanes: list[str] = []
     for name, r in results.items():
