@@ -9,60 +9,34 @@
     python -m bench.compute --worker '{"mode": "daemon", "rate": 9009, "seconds": 10}'
                                                    # one sustained-input trial (for py-spy)
 
-Every figure is the median of repeated measurements, reported with a baseline measured in the
-same run and the ratio measured / baseline (in the figure's own unit), because the machine is
-shared and its speed varies from run to run; the ratio is what compares across runs.
+Every figure is the median of repeated measurements with a baseline measured in the same run
+and the ratio measured / baseline, because the machine is shared and its speed varies from run
+to run; the ratio is what compares across runs (each ``Figure`` names its baseline). Sections:
 
-Figures and their baselines:
+* **detector**: ``bench.detector_step`` at 6 and 12 joints against a bare constant-threshold
+  loop on the same floats (and the 1 kHz budget);
+* **replay**: ``vcs-edge replay FILE --json`` in process, CSV against ``numpy.loadtxt`` alone,
+  candump (encoded by the project's codec from ``vcs_edge/synthetic.py``, 4 frames a cycle)
+  against ``can.LogReader`` alone;
+* **latency**: ``bench.daemon_latency`` (``recv`` of the tripping frame to ``send`` of the first
+  stop frame) against a bare python-can echo;
+* **sustained**: the highest frame rate with no sample lost, against the 1 Mbit/s classic-CAN
+  limit (111 bits a frame nominal: 9,009 frames/s; 135 with worst-case stuffing: 7,407), and
+  CPU share and RSS there and on a saturated bus, against a bare python-can ``recv`` loop;
+* **hil**: ratios to the can-utils echo time per frame in the emulated guest
+  (``tests/hil/test_daemon_load.py``); without ``--hil`` the latest kept run's, marked so.
 
-* **Detector step** (``bench.detector_step``): µs per ``Detector.step_values`` at 6 and 12
-  joints on a 1 kHz synthetic signal. Baseline: the cheapest monitor on the same floats (a
-  bare loop with a constant threshold on |I − I_DM|); the 1 kHz real-time budget (1000 µs) is
-  given as a second ratio.
-* **Replay throughput**, as a multiple of real time at 1 kHz × 6 joints, through the CLI in
-  process (``vcs-edge replay FILE [--config] --json``: what a user runs, minus the interpreter
-  start). CSV baseline: ``numpy.loadtxt`` reading the same file alone. candump baseline:
-  python-can's ``can.LogReader`` iterating the same file alone (no decoding). The candump log is
-  encoded with the project's codec (``Codec.encode_cycle``, ``configs/ns12.yaml``) from the
-  synthetic generator (``vcs_edge/synthetic.py``), 4 frames per cycle.
-* **Stop latency on the virtual bus** (``bench.daemon_latency.daemon_latency``): from ``recv``
-  returning the tripping frame to ``send`` of the first stop frame returning, p50/p99/max.
-  Baseline: a bare python-can echo measured the same way (``echo_latency``).
-* **Stop latency in the HIL guest** (``tests/hil/test_daemon_load.py``): ratios only against
-  the can-utils echo time per frame, because the guest is emulated (TCG). ``--hil`` boots the
-  guest; otherwise the figures of the latest kept run in ``tests/hil/.cache/runs`` are read and
-  marked as such.
-* **Sustained input**: the highest frame rate at which the daemon loses no sample, against the
-  1 Mbit/s classic-CAN limit (8-byte frames, 11-bit IDs: 111 bits nominal = 9,009 frames/s;
-  135 bits with worst-case stuffing = 7,407 frames/s), and the daemon thread's CPU share and
-  the process RSS at that rate and on a saturated bus (9,009 frames/s). Baseline: a bare
-  python-can ``recv`` loop in the same harness at the same rate (CPU share, RSS). The loop
-  thread's CPU time per frame gives the compute capacity of one core, which a loaded machine
-  does not change much; the full run also repeats the search with the 1 MiB receive buffer root
-  can set (2,731 frames), which tells a limit set by scheduling stalls from one set by compute.
-
-**The sustained-input measurement.** Each trial is a fresh process (``--worker``), so RSS and GC
-state do not carry over. It runs the real :class:`~vcs_edge.daemon.DaemonLoop` (its own thread)
-on a python-can virtual bus whose receive queue is bounded at 278 frames, tail drop: what the
-kernel's default ``SO_RCVBUF`` holds for a CAN_RAW socket (docs/testing.md). A producer thread
-puts pre-encoded current frames (1,024 cycles of a smooth 6-joint motion, 4 frames per cycle,
-the real cycle counter) straight into that queue, paced to the target rate in 1 ms ticks, each
-frame stamped with its scheduled time on the bus (wall clock), as the kernel would stamp it on
-arrival. A sample is lost if a frame was dropped at the full queue, or the daemon's pairer
-reports an incomplete or missed cycle, or a fault was raised, or the daemon has not worked
-through the queue 5 s after the last frame: the
-criterion is :func:`no_sample_lost`. A rate passes only with every one of its cycles a complete
-sample. The search starts at the saturated bus, steps up (or down) by a factor and bisects; a
-failed rate is tried once more (a stall by another job on the shared machine is not the
-daemon's limit) and both attempts are recorded.
-
-Included: python-can's ``recv`` (virtual bus, software filters), decode, pairing, detection,
-the state machine, the event recorder's ring buffer, the timers, status frames; all in the
-loop thread, whose CPU time (``pthread_getcpuclockid``) over the wall time is the CPU share.
-Excluded: the kernel's socket path (a ``recvmsg`` syscall per frame on SocketCAN: a few µs),
-the producer thread (reported separately; it shares the GIL with the daemon, so it can only
-lower the figure), and interpreter start-up. RSS is the worker process's VmRSS, sampled every
-50 ms during the trial (peak), so it includes the producer and its 4,096 template frames.
+**Sustained input.** Each trial is a fresh process (``--worker``: no RSS or GC state carried
+over) running the real :class:`~vcs_edge.daemon.DaemonLoop` on a virtual bus whose receive
+queue holds 278 frames with tail drop (the kernel's default ``SO_RCVBUF`` for CAN_RAW,
+docs/testing.md). ``_Producer`` paces pre-encoded frames into that queue, each stamped with its
+scheduled time as the kernel would stamp it; :func:`no_sample_lost` is the criterion. The search
+starts at the saturated bus, steps by a factor and bisects; a failed rate is tried once more (a
+stall by another job is not the daemon's limit). The full run repeats it with the 1 MiB buffer
+root can set (2,731 frames), which tells a limit set by scheduling stalls from one set by
+compute. The CPU share is the loop thread's (``pthread_getcpuclockid``) over wall time: it
+includes python-can's ``recv`` and everything after it, not the kernel's socket path nor the
+producer thread (reported apart); RSS is the worker's VmRSS peak, sampled every 50 ms.
 """
 
 from __future__ import annotations
