@@ -745,19 +745,18 @@ def restart_methods() -> tuple[str, ...]:
     return RESTART_DETECTORS + RESTART_CONSTANTS
 
 
-def _closest(run: dict[str, Any], method: str) -> tuple[list[float], list[float]]:
-    """Phase B's closest approach per trace interval (max over joints) of one method."""
-    b = run["phase_b"]["methods"][method]
-    margin = b["trace"]["margin"] if "trace" in b else b["margin"]
-    t = run["phase_b"]["methods"]["basic"]["trace"]["t"]
-    pts = [(tt, max(row)) for tt, row in zip(t, margin, strict=True) if row]
-    return [p[0] for p in pts], [p[1] for p in pts]
-
-
 def _margin_rows(run: dict[str, Any], method: str) -> list[list[float]]:
+    """Phase B's per-interval, per-joint closest approach of one method (detector or constant)."""
     b = run["phase_b"]["methods"][method]
     rows: list[list[float]] = b["trace"]["margin"] if "trace" in b else b["margin"]
     return rows
+
+
+def _closest(run: dict[str, Any], method: str) -> tuple[list[float], list[float]]:
+    """Phase B's closest approach per trace interval (max over joints) of one method."""
+    t = run["phase_b"]["methods"]["basic"]["trace"]["t"]
+    pts = [(tt, max(row)) for tt, row in zip(t, _margin_rows(run, method), strict=True) if row]
+    return [p[0] for p in pts], [p[1] for p in pts]
 
 
 def restart_summary_table(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -765,30 +764,22 @@ def restart_summary_table(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     table: dict[str, Any] = {}
     for m in restart_methods():
         per_run = {r["spec"]["run_id"]: r["phase_b"]["methods"][m]["false_stops"] for r in runs}
-        closest = []
-        for r in runs:
-            b = r["phase_b"]["methods"][m]
-            rows = [row for row in (b["trace"]["margin"] if "trace" in b else b["margin"]) if row]
-            closest.append([max(col) for col in zip(*rows, strict=True)] if rows else None)
+        tested = {r["spec"]["run_id"]: [row for row in _margin_rows(r, m) if row] for r in runs}
         first = [
             {"run": r["spec"]["run_id"], "t": st["t"], "joints": st["first_joints"]}
             for r in runs
             for st in r["phase_b"]["methods"][m]["stops"][:3]
         ]
-        intervals = [sum(1 for row in _margin_rows(r, m) if row and max(row) > 1.0) for r in runs]
         table[m] = {
             "false_stops": sum(per_run.values()),
             "trip_samples": sum(r["phase_b"]["methods"][m]["trip_samples"] for r in runs),
-            "intervals_with_trip": dict(zip(per_run, intervals, strict=True)),
-            "intervals": dict(
-                zip(
-                    per_run,
-                    [sum(1 for row in _margin_rows(r, m) if row) for r in runs],
-                    strict=True,
-                )
-            ),
+            "intervals_with_trip": {k: sum(max(row) > 1.0 for row in v) for k, v in tested.items()},
+            "intervals": {k: len(v) for k, v in tested.items()},
             "per_run": per_run,
-            "closest_per_run": dict(zip(per_run, closest, strict=True)),
+            "closest_per_run": {
+                k: [max(col) for col in zip(*v, strict=True)] if v else None
+                for k, v in tested.items()
+            },
             "first_stops": first,
         }
     return table
