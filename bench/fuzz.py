@@ -50,7 +50,7 @@ import can
 
 from bench.common import fan_out, virtual_config
 from vcs_edge.config import RobotConfig
-from vcs_edge.daemon.lockstep import LockStep
+from vcs_edge.daemon.lockstep import LockStep, private_channel
 from vcs_edge.frames import Command, CommandCode, StopReason
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,7 +85,7 @@ def load_run() -> Run:
 
 
 def config(tmp: Path) -> RobotConfig:
-    return virtual_config(tmp, "bench-fuzz")
+    return virtual_config(tmp, private_channel("bench-fuzz"))
 
 
 def std(ident: int, data: bytes | bytearray, t: float) -> can.Message:
