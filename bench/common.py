@@ -33,7 +33,6 @@ if TYPE_CHECKING:
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = Path("configs/ns12.yaml")
 """The daemon's robot, the simulation benches' detector parameters (relative: as given)."""
-Job = TypeVar("Job")
 Out = TypeVar("Out")
 
 # -- run metadata and command lines ----------------------------------------------------------
@@ -154,13 +153,13 @@ def percentile(values: Sequence[float], q: float) -> float:
 # -- fan-out and files -----------------------------------------------------------------------
 
 
-def fan_out(fn: Callable[[Job], Out], jobs: Sequence[Job], workers: int) -> list[Out]:
-    """``[fn(j) for j in jobs]``, over up to ``workers`` processes (results in job order, so
+def fan_out(fn: Callable[..., Out], jobs: Sequence[Sequence[Any]], workers: int) -> list[Out]:
+    """``[fn(*j) for j in jobs]``, over up to ``workers`` processes (results in job order, so
     the same as serial: every job is seeded)."""
     if workers <= 1 or len(jobs) <= 1:
-        return [fn(j) for j in jobs]
+        return [fn(*j) for j in jobs]
     with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
-        return list(pool.map(fn, jobs))
+        return list(pool.map(fn, *zip(*jobs, strict=True)))
 
 
 def free_port() -> int:

@@ -583,8 +583,7 @@ def evaluate(plan: Plan, workers: int = 2, cache: bool = True) -> dict[str, Any]
     return report
 
 
-def _call(job: tuple[Callable[[Any], Any], Any]) -> Any:
-    fn, arg = job
+def _call(fn: Callable[[Any], Any], arg: Any) -> Any:
     return fn(arg)
 
 

@@ -60,8 +60,8 @@ def _score_times(t: np.ndarray, collisions: Any, trips: np.ndarray,
     return {"false_alarms": len(fa), "fa_times": fa[:5], "delays": delays}
 
 
-def _job(args: tuple[str, float, int, str, float, DetectorParams]) -> dict[str, Any]:
-    kind, rate, seed, phase, peak, params = args
+def _job(kind: str, rate: float, seed: int, phase: str, peak: float,
+         params: DetectorParams) -> dict[str, Any]:
     if kind == "clean":
         run = make_run(rate_hz=rate, seed=seed, duration_s=40.0)
     else:

@@ -286,10 +286,6 @@ def fuzz_run(kind: str | None, loops: int, rate: float = RATE, seed: int = 1) ->
     }
 
 
-def _fuzz_job(job: tuple[str | None, int, float]) -> dict[str, Any]:
-    return fuzz_run(*job)
-
-
 def loops_for(frames: int) -> int:
     run = load_run()
     return max(1, -(-frames // (RATE * len(run.t))))
@@ -310,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     # The red team's cases at their own rates: a faulty node at 10 frames/s, one spoofed
     # Armed = 0 frame per cycle.
     jobs += [("random", node_loops, 10.0 * load_run().period), ("armed", node_loops, 1.0)]
-    results = fan_out(_fuzz_job, jobs, args.workers)
+    results = fan_out(fuzz_run, jobs, args.workers)
     print("the box run in a loop (one contact per 15 s); rate = fuzz frames per control cycle")
     head = ("kind", "rate", "robot s", "caught", "covered", "false", "fuzz", "frames/s")
     print(

@@ -216,10 +216,6 @@ def run_case(
     }
 
 
-def _job(args: tuple[Case, int, float, float, DetectorParams]) -> dict[str, Any]:
-    return run_case(*args)
-
-
 # -- output ---------------------------------------------------------------------------------
 
 
@@ -304,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
         rates = rates[:1]
     jobs = [(c, s, args.rate, r, params) for r in rates for c in cases for s in seeds]
     started, wall0 = common.utc_now(), time.perf_counter()
-    runs = common.fan_out(_job, jobs, args.workers)
+    runs = common.fan_out(run_case, jobs, args.workers)
     wall = time.perf_counter() - wall0
     n_joints = len(runs[0]["modes"]["basic"]["force_n"])
     result: dict[str, Any] = {

@@ -399,10 +399,6 @@ def run_one(spec: RunSpec, params: DetectorParams) -> dict[str, Any]:
     return result(n_samples / spec.rate_hz, complete=True)
 
 
-def _job(args: tuple[RunSpec, DetectorParams]) -> dict[str, Any]:
-    return run_one(*args)
-
-
 # -- merging --------------------------------------------------------------------------------
 
 
@@ -737,10 +733,6 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
     }
 
 
-def _restart_job(args: tuple[RestartSpec, DetectorParams]) -> dict[str, Any]:
-    return run_restart(*args)
-
-
 def restart_methods() -> tuple[str, ...]:
     return RESTART_DETECTORS + RESTART_CONSTANTS
 
@@ -883,7 +875,7 @@ def main_restart(args: argparse.Namespace, params: DetectorParams, command: str)
             arm=args.robot,
         )
     started, wall0 = utc_now(), time.perf_counter()
-    runs = fan_out(_restart_job, [(s, params) for s in specs], args.workers)
+    runs = fan_out(run_restart, [(s, params) for s in specs], args.workers)
     result: dict[str, Any] = {
         **_head(args, command, started, time.perf_counter() - wall0),
         "warm_s": specs[0].warm_s,
@@ -1105,7 +1097,7 @@ def main(argv: list[str] | None = None) -> int:
     plot_dir = args.plot_dir if args.plot_dir is not None or args.quick else IMG_BIAS.parent
     img_bias, img_margin = named(IMG_BIAS, args.robot).name, named(IMG_MARGIN, args.robot).name
     started, wall0 = utc_now(), time.perf_counter()
-    runs = fan_out(_job, [(s, params) for s in specs], args.workers)
+    runs = fan_out(run_one, [(s, params) for s in specs], args.workers)
     wall = time.perf_counter() - wall0
 
     result: dict[str, Any] = {
