@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import shlex
@@ -32,7 +33,6 @@ if TYPE_CHECKING:
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = Path("configs/ns12.yaml")
 """The daemon's robot, the simulation benches' detector parameters (relative: as given)."""
-Job = TypeVar("Job")
 Out = TypeVar("Out")
 
 # -- run metadata and command lines ----------------------------------------------------------
@@ -137,16 +137,29 @@ def samples_with_request(
         yield s, bool(s.cycle_start) and cycles == request_cycle
 
 
+def percentile(values: Sequence[float], q: float) -> float:
+    """Nearest rank (the benches' one percentile): the smallest value with at least ``q`` of
+    the values ≤ it."""
+    if not values:
+        raise ValueError("percentile of no values")
+    if not 0.0 <= q <= 1.0:
+        raise ValueError(f"q must be in [0, 1], got {q}")
+    ordered = sorted(values)
+    rank = max(1, math.ceil(q * len(ordered)))
+    return ordered[rank - 1]
+
+
+
 # -- fan-out and files -----------------------------------------------------------------------
 
 
-def fan_out(fn: Callable[[Job], Out], jobs: Sequence[Job], workers: int) -> list[Out]:
-    """``[fn(j) for j in jobs]``, over up to ``workers`` processes (results in job order, so
+def fan_out(fn: Callable[..., Out], jobs: Sequence[Sequence[Any]], workers: int) -> list[Out]:
+    """``[fn(*j) for j in jobs]``, over up to ``workers`` processes (results in job order, so
     the same as serial: every job is seeded)."""
     if workers <= 1 or len(jobs) <= 1:
-        return [fn(j) for j in jobs]
+        return [fn(*j) for j in jobs]
     with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
-        return list(pool.map(fn, jobs))
+        return list(pool.map(fn, *zip(*jobs, strict=True)))
 
 
 def free_port() -> int:
@@ -186,6 +199,16 @@ def pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def new_figure(size: tuple[float, float], layout: Any = "constrained") -> Any:
+    """A matplotlib Figure outside pyplot (nothing to close: it goes with its last reference)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout=layout)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def save_figure(fig: Any, path: Path, dpi: int) -> None:
