@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
-from vcs_edge.detector.events import EventMerger
+from vcs_edge.detector.merger import EventMerger
 from vcs_edge.detector.motion import MotionState
 from vcs_edge.detector.sensitivity import SensitivityState
 from vcs_edge.detector.values import Decision

@@ -381,7 +381,7 @@ def write_candump(path: Path, duration_s: float) -> int:
             zip(
                 run.t.tolist(),
                 run.measured.tolist(),
-                run.model.tolist(),
+                run.feedforward.tolist(),
                 run.cycle_start.tolist(),
                 strict=True,
             )

@@ -222,8 +222,8 @@ def _sim_digest() -> str:
 @dataclass
 class RunData:
     t: np.ndarray[Any, Any]
-    i: np.ndarray[Any, Any]
-    idm: np.ndarray[Any, Any]
+    measured: np.ndarray[Any, Any]
+    feedforward: np.ndarray[Any, Any]
     cycle_start: np.ndarray[Any, Any]
     contact_force: np.ndarray[Any, Any]
     q: np.ndarray[Any, Any]
@@ -234,7 +234,7 @@ class RunData:
     idm_check_a: float  # |I_DM(rebuilt controller model) − recorded I_DM|, A
 
 
-ARRAYS = ("t", "i", "idm", "cycle_start", "contact_force", "q", "qd")
+ARRAYS = ("t", "measured", "feedforward", "cycle_start", "contact_force", "q", "qd")
 
 
 def simulate(spec: RunSpec, cache: bool = True) -> RunData:
@@ -282,7 +282,7 @@ def _idm_check(sim: Any, rows: Sequence[Any]) -> float:
     """The observer's rebuilt controller model must give the recorded I_DM (first cycle)."""
     ref = sim.reference
     k = np.arange(0, min(ref.n_samples, len(rows)), max(1, ref.n_samples // 60))
-    idm = np.array([rows[j].idm for j in k])
+    idm = np.array([rows[j].feedforward for j in k])
     cm = momentum.controller_model(sim.config)
     return momentum.check_against_feedforward(cm, ref.q[k], ref.qd[k], ref.qdd[k], idm)
 
@@ -304,8 +304,8 @@ def run_detector(data: RunData, params: DetectorParams, adaptive: bool) -> Batch
     if adaptive:
         starts = np.flatnonzero(data.cycle_start)
         req[starts[0] if len(starts) else 0] = True
-    det = Detector(data.i.shape[1], params)
-    return det.run_batch(data.t, data.i, data.idm, req, data.cycle_start)
+    det = Detector(data.measured.shape[1], params)
+    return det.run_batch(data.t, data.measured, data.feedforward, req, data.cycle_start)
 
 
 def baseline_signals(
@@ -316,7 +316,7 @@ def baseline_signals(
     out = {"constant": np.abs(residue)}
     cm = momentum.controller_model(spec.config())
     terms = momentum.observer_terms(
-        momentum.MujocoDynamics(cm.model), data.q, data.qd, data.i * cm.k_torque, cm.friction
+        momentum.MujocoDynamics(cm.model), data.q, data.qd, data.measured * cm.k_torque, cm.friction
     )
     for k_o in sorted({plan.k_o, *plan.k_o_sweep}):
         r = momentum.aligned(momentum.residual(data.t, terms, k_o))
@@ -470,7 +470,7 @@ def _closed_loop(spec: RunSpec, data: RunData, trip_sample: int, plan: Plan) -> 
     for k in range(n):
         s = sim.step()
         if k <= trip_sample:  # before the stop the closed loop must see the cached samples
-            worst = max(worst, float(np.max(np.abs(np.asarray(s.i) - data.i[k]))))
+            worst = max(worst, float(np.max(np.abs(np.asarray(s.measured) - data.measured[k]))))
         if k == trip_sample:
             sim.request_stop("bench")
     res = sim.result
@@ -947,8 +947,8 @@ def _plot_materials(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bo
         run = next(r for r in report["runs"] if r["scenario"] == name and r["seed"] == seed)
         det = run["methods"]["adaptive"]["detection_time_s"]
         for ax, j in zip(axes, joints, strict=True):
-            ax.plot(rel, data.i[lo:hi, j - 1], color=colors.get(mat), lw=0.9, label=mat)
-            ax.plot(rel, data.idm[lo:hi, j - 1], color=colors.get(mat), lw=0.6, ls=":")
+            ax.plot(rel, data.measured[lo:hi, j - 1], color=colors.get(mat), lw=0.9, label=mat)
+            ax.plot(rel, data.feedforward[lo:hi, j - 1], color=colors.get(mat), lw=0.6, ls=":")
             if det is not None:
                 ax.axvline(1000.0 * det, color=colors.get(mat), lw=1.0, ls="--")
     for ax, j in zip(axes, joints, strict=True):

@@ -38,7 +38,7 @@ def _run_detector(run: SyntheticRun, params: DetectorParams, adaptive: bool):
     req = np.zeros(len(run.t), dtype=bool)
     if adaptive:
         req[int(np.searchsorted(run.t, REQUEST_T))] = True
-    return det.run_batch(run.t, run.measured, run.model, req, run.cycle_start)
+    return det.run_batch(run.t, run.measured, run.feedforward, req, run.cycle_start)
 
 
 def _score(run: SyntheticRun, trips: np.ndarray, t_from: float) -> dict[str, Any]:

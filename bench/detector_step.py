@@ -34,7 +34,7 @@ Rows = list[tuple[float, list[float], list[float]]]
 def step_rows(n_joints: int, duration_s: float) -> Rows:
     """(t, I, I_DM) of the synthetic 1 kHz run, as plain floats."""
     run = make_run(rate_hz=1000.0, duration_s=duration_s, n_joints=n_joints, seed=3)
-    return list(zip(run.t.tolist(), run.measured.tolist(), run.model.tolist(), strict=True))
+    return list(zip(run.t.tolist(), run.measured.tolist(), run.feedforward.tolist(), strict=True))
 
 
 def time_step(rows: Rows, n_joints: int) -> float:
@@ -65,7 +65,7 @@ def write_csv(path: Path, duration_s: float) -> int:
     with path.open("w") as f:
         f.write("t," + ",".join(f"i_{k}" for k in range(1, 7)) + ","
                 + ",".join(f"idm_{k}" for k in range(1, 7)) + ",cycle_start\n")
-        for t, i, m, c in zip(run.t, run.measured, run.model, run.cycle_start, strict=True):
+        for t, i, m, c in zip(run.t, run.measured, run.feedforward, run.cycle_start, strict=True):
             f.write(f"{t:.6f}," + ",".join(f"{v:.4f}" for v in i) + ","
                     + ",".join(f"{v:.4f}" for v in m) + f",{int(c)}\n")
     return len(run.t)

@@ -59,7 +59,7 @@ from vcs_edge.detector import (
     DetectorParams,
     MotionState,
 )
-from vcs_edge.detector.events import EventMerger
+from vcs_edge.detector.merger import EventMerger
 from vcs_edge.errors import VcsEdgeError
 from vcs_edge.replay.state_file import load_state_file, save_state_file
 from vcs_edge.replay.tabular import (
@@ -243,7 +243,7 @@ def read_arrays(path: Path) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any],
     t = np.array([v for c in chunks for v in c.t], dtype=float)
     n = layout.n_joints
     measured = np.array([v for c in chunks for v in c.measured], dtype=float).reshape(-1, n)
-    model = np.array([v for c in chunks for v in c.model], dtype=float).reshape(-1, n)
+    model = np.array([v for c in chunks for v in c.feedforward], dtype=float).reshape(-1, n)
     return t, measured, model
 
 

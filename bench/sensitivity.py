@@ -190,8 +190,8 @@ def run_case(
     # the applied Coll_bias (floor and guard included) when the ramp starts
     bias_at_ramp: dict[str, list[float]] = {}
     for s, request in common.samples_with_request(sim, round(duration * rate_hz), REQUEST_CYCLE):
-        db = basic_step(s.t, s.i, s.idm, False, s.cycle_start)
-        da = adapt_step(s.t, s.i, s.idm, request, s.cycle_start)
+        db = basic_step(s.t, s.measured, s.feedforward, False, s.cycle_start)
+        da = adapt_step(s.t, s.measured, s.feedforward, request, s.cycle_start)
         fb.update(s.t, s.contact_force, db.collision, db.motion)
         fa.update(s.t, s.contact_force, da.collision, da.motion)
         if not bias_at_ramp and s.t >= ramp.start_time:

@@ -54,8 +54,8 @@ FloatArray = np.ndarray[Any, np.dtype[np.floating[Any]]]
 class Log:
     name: str
     t: FloatArray
-    i: FloatArray  # (N, 6) measured current, A
-    idm: FloatArray  # (N, 6) model current, A
+    measured: FloatArray  # (N, 6) measured current, A
+    feedforward: FloatArray  # (N, 6) feedforward current I_DM, A
     qd: FloatArray | None = None  # (N, 6) joint velocity (simulated runs only)
 
 
@@ -76,7 +76,7 @@ def simulate(rate_hz: float, program_seed: int, seed: int = 0) -> Log:
     sim = Simulation.from_scenario(
         SCENARIO, seed=seed, rate_hz=rate_hz, arm=ARM, program_seed=program_seed
     )
-    rows = [(s.t, *s.i, *s.idm, *s.qd) for s in sim.run(default_duration(SCENARIO))]
+    rows = [(s.t, *s.measured, *s.feedforward, *s.qd) for s in sim.run(default_duration(SCENARIO))]
     a = np.asarray(rows, dtype=float)
     n = N_JOINTS
     return Log(
@@ -90,8 +90,8 @@ def simulate(rate_hz: float, program_seed: int, seed: int = 0) -> Log:
 
 def _low_pass_model(log: Log) -> FloatArray:
     # the detector's filter on I_DM alone: its difference with the residue's filtered I
-    zero = np.zeros_like(log.idm)
-    return -filtered_residue(log.t, zero, log.idm)
+    zero = np.zeros_like(log.feedforward)
+    return -filtered_residue(log.t, zero, log.feedforward)
 
 
 def motion_onsets(t: FloatArray, idm_filtered: FloatArray, rest_s: float = 0.5) -> list[int]:
@@ -144,7 +144,7 @@ def _reversals(qd: FloatArray, t: FloatArray, onsets: list[int]) -> list[int]:
 
 
 def statistics(log: Log) -> list[dict[str, float]]:
-    r = filtered_residue(log.t, log.i, log.idm)
+    r = filtered_residue(log.t, log.measured, log.feedforward)
     onsets = motion_onsets(log.t, _low_pass_model(log))
     dt = float(np.median(np.diff(log.t)))
     freq = np.fft.rfftfreq(len(log.t), dt)
@@ -156,7 +156,7 @@ def statistics(log: Log) -> list[dict[str, float]]:
         row = {
             "std": float(rj.std()),
             "p99": float(np.percentile(np.abs(rj), 99)),
-            "ratio": float(rj.std() / max(log.i[:, j].std(), 1e-9)),
+            "ratio": float(rj.std() / max(log.measured[:, j].std(), 1e-9)),
         }
         for lo, hi in BANDS:
             row[f"band_{lo:g}_{hi:g}"] = float(power[(freq >= lo) & (freq < hi)].sum() / total)

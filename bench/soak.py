@@ -75,7 +75,7 @@ from bench.common import (
 )
 from vcs_edge.daemon.store import StateStore
 from vcs_edge.detector import Detector, DetectorParams
-from vcs_edge.detector.events import EventMerger
+from vcs_edge.detector.merger import EventMerger
 from vcs_edge.detector.motion import MOVING
 from vcs_edge.detector.values import Decision, DetectorState
 
@@ -320,7 +320,7 @@ class _Watch:
         self._step = self.det.step_values
 
     def step(self, t: float, s: Any, request: bool) -> Decision:
-        d = self._step(t, s.i, s.idm, request, s.cycle_start)
+        d = self._step(t, s.measured, s.feedforward, request, s.cycle_start)
         ctx = self.context
         if ctx is not None:
             ctx.push(d)

@@ -19,8 +19,8 @@ from vcs_edge.synthetic import make_run
 
 def test_filtered_residue_is_the_detectors_residue() -> None:
     run = make_run(rate_hz=500.0, seed=2, duration_s=4.0)
-    ours = constant.filtered_residue(run.t, run.measured, run.model)
-    theirs = Detector(run.measured.shape[1]).run_batch(run.t, run.measured, run.model).residue
+    ours = constant.filtered_residue(run.t, run.measured, run.feedforward)
+    theirs = Detector(run.measured.shape[1]).run_batch(run.t, run.measured, run.feedforward).residue
     np.testing.assert_array_equal(ours, theirs)
 
 
@@ -177,7 +177,7 @@ def test_rebuilt_controller_model_reproduces_the_simulators_feedforward() -> Non
     rows = [sim.step() for _ in range(150)]
     ref = sim.reference
     k = np.arange(0, 150, 7)
-    idm = np.array([rows[j].idm for j in k])
+    idm = np.array([rows[j].feedforward for j in k])
     cm = momentum.controller_model(sim.config)
     assert momentum.check_against_feedforward(cm, ref.q[k], ref.qd[k], ref.qdd[k], idm) < 1e-9
     # a different model seed is a different robot model: the check notices

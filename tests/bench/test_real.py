@@ -77,10 +77,10 @@ def test_folds_split_windows_by_onset_and_false_stops_by_time() -> None:
 
 def test_constant_threshold_is_the_largest_filtered_residue_of_the_free_run() -> None:
     run = make_run(rate_hz=100.0, seed=4, duration_s=8.0, n_joints=3)
-    thr = real.constant_threshold(run.t, run.measured, run.model, DEFAULT)
-    r = np.abs(Detector(3).run_batch(run.t, run.measured, run.model).residue)
+    thr = real.constant_threshold(run.t, run.measured, run.feedforward, DEFAULT)
+    r = np.abs(Detector(3).run_batch(run.t, run.measured, run.feedforward).residue)
     np.testing.assert_array_equal(thr, r[run.t >= DEFAULT.warmup_s].max(axis=0))
-    free = real.constant_run(run.t, run.measured, run.model, thr, DEFAULT)
+    free = real.constant_run(run.t, run.measured, run.feedforward, thr, DEFAULT)
     assert free.events == []  # a trip is |R| > threshold: the free run never trips
 
 
@@ -123,13 +123,13 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     free = make_run(rate_hz=100.0, seed=11, duration_s=12.0, n_joints=2)
     i = free.measured.copy()
     i[(free.t >= 10.0) & (free.t < 10.1), 0] += 2.5
-    _write_log(d / "free.csv", free.t, i, free.model, [])
+    _write_log(d / "free.csv", free.t, i, free.feedforward, [])
     coll = make_run(rate_hz=100.0, seed=12, duration_s=20.0, n_joints=2,
                     collisions=(("steady", 1, 2.0),))
     c = coll.collisions[0]
     i = coll.measured.copy()
     i[(coll.t >= 8.0) & (coll.t < 8.1), 0] += 2.5
-    _write_log(d / "coll.csv", coll.t, i, coll.model,
+    _write_log(d / "coll.csv", coll.t, i, coll.feedforward,
                [(0.2, 0.5), (c.t0, c.t0 + c.ramp_s + c.hold_s)])
     return d
 

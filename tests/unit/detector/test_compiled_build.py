@@ -40,7 +40,7 @@ def _signals() -> dict[str, tuple[Any, ...]]:
     t, meas, model, req, cyc = stream_input(4)  # bad samples, a gap, a contact, requests
     out["kernel-paths"] = (3, t, meas, model, req, cyc)
     bench = _synthetic(10.0, 0)  # bench.compute's detector-step input
-    out["bench-compute"] = (6, bench.t, bench.measured, bench.model, None, None)
+    out["bench-compute"] = (6, bench.t, bench.measured, bench.feedforward, None, None)
     run = make_run(
         rate_hz=1000.0, duration_s=30.0, n_joints=6, seed=3,
         collisions=(("steady", 1, 3.0), ("moving", 4, 2.0)),
