@@ -50,11 +50,11 @@ def test_forged_commands_are_refused_and_signed_ones_accepted(auth_rig):
     # the attacker's MUTE: the right counter and CRC (public rules), no key
     send(rig, CommandCode.MUTE, 1, key=b"\x00" * 32)
     assert rig.daemon.state is DaemonState.MONITORING
-    assert rig.daemon.validator.last_result is CommandResult.BAD_MAC
+    assert rig.daemon.commands.validator.last_result is CommandResult.BAD_MAC
     # a frame of the right layout without a MAC (Mac = 0)
     plain = rig.protocol.command.encode({"AliveCounter": 1, "Command": 3, "Argument": 0, "Mac": 0})
     rig.command(plain)
-    assert rig.daemon.validator.last_result is CommandResult.BAD_MAC
+    assert rig.daemon.commands.validator.last_result is CommandResult.BAD_MAC
     send(rig, CommandCode.MUTE, 1)
     assert rig.daemon.state is DaemonState.MUTED
     statuses = rig.statuses(rig.received())
@@ -76,7 +76,8 @@ def test_the_freshness_survives_a_restart_so_a_recorded_command_stays_dead(auth_
     warm(rig)
     rig.command(recorded)  # replayed after the restart
     assert rig.daemon.state is DaemonState.MONITORING
-    assert rig.daemon.validator.last_result in (CommandResult.COUNTER_JUMP, CommandResult.BAD_MAC)
+    result = rig.daemon.commands.validator.last_result
+    assert result in (CommandResult.COUNTER_JUMP, CommandResult.BAD_MAC)
     send(rig, CommandCode.MUTE, 3)
     assert rig.daemon.state is DaemonState.MUTED
 

@@ -110,7 +110,7 @@ def test_mute_cannot_be_extended_and_unmute_resumes(rig):
     warm(rig)
     rig.send_command(CommandCode.MUTE)
     rig.send_command(CommandCode.MUTE)
-    assert rig.daemon.validator.last_result is CommandResult.REFUSED
+    assert rig.daemon.commands.validator.last_result is CommandResult.REFUSED
     rig.send_command(CommandCode.UNMUTE)
     assert rig.daemon.state is DaemonState.IDLE
     rig.run(0.01)
@@ -135,7 +135,7 @@ def test_mute_budget_bounds_unmute_mute_renewals(make_rig):
     assert rig.daemon.state is DaemonState.MONITORING
     rig.send_command(CommandCode.UNMUTE)  # a no-op here; then MUTE again: refused
     rig.send_command(CommandCode.MUTE)
-    assert rig.daemon.validator.last_result is CommandResult.REFUSED
+    assert rig.daemon.commands.validator.last_result is CommandResult.REFUSED
     assert rig.daemon.state is DaemonState.MONITORING
     assert rig.daemon.counts["mutes_over_budget"] == 1
     statuses = rig.statuses(rig.received())
@@ -196,13 +196,13 @@ def test_bad_commands_are_rejected_and_counted(rig):
     data = bytearray(msg.data)
     data[0] ^= 0xFF
     rig.command(can.Message(arbitration_id=0x0A0, is_extended_id=False, data=data))
-    assert rig.daemon.validator.last_result is CommandResult.BAD_CRC
+    assert rig.daemon.commands.validator.last_result is CommandResult.BAD_CRC
     # Replayed counter.
     rig.command(good(Command(CommandCode.UNMUTE, 0, 5)))
-    assert rig.daemon.validator.last_result is CommandResult.REPLAYED
+    assert rig.daemon.commands.validator.last_result is CommandResult.REPLAYED
     # A jump of the counter.
     rig.command(good(Command(CommandCode.UNMUTE, 0, 12)))
-    assert rig.daemon.validator.last_result is CommandResult.COUNTER_JUMP
+    assert rig.daemon.commands.validator.last_result is CommandResult.COUNTER_JUMP
     assert rig.daemon.state is DaemonState.MUTED  # none of them acted
     assert rig.daemon.counts["commands_rejected"] == 3
     rig.run(0.06)
@@ -432,7 +432,7 @@ def test_profile_switch_keeps_each_profiles_state(rig):
     rig.send_command(CommandCode.PROFILE, 0)
     assert rig.daemon.detector.export_state() == learned
     rig.send_command(CommandCode.PROFILE, 8)  # n_profiles = 8
-    assert rig.daemon.validator.last_result is CommandResult.BAD_ARGUMENT
+    assert rig.daemon.commands.validator.last_result is CommandResult.BAD_ARGUMENT
     daemon = rig.restart_daemon()
     assert daemon.profile == 0
 

@@ -105,7 +105,7 @@ def test_a_scrape_shows_learning_collision_and_stop(mrig):
     # the margin of the last minute holds the trip on joint 2 only
     assert value(hit, mc.PEAK_RATIO, joint="2") > 1.0
     assert max(value(hit, mc.PEAK_RATIO, joint=str(j)) for j in (1, 3, 4, 5, 6)) < 1.0
-    frames = mrig.daemon.pipeline.frames + mrig.daemon.validator.accepted
+    frames = mrig.daemon.pipeline.frames + mrig.daemon.commands.validator.accepted
     assert value(hit, mc.FRAMES) == mrig.daemon.pipeline.frames
     assert hit["vcs_edge_loop_latency_seconds_count"][()] == frames
     assert hit["vcs_edge_samples_total"][()] == mrig.daemon.samples > 0

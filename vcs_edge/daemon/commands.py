@@ -1,15 +1,32 @@
-"""Commands from the bus: the validator the daemon checks them with, and the state machine's
-input for each command code (docs/protocol.md, "Command")."""
+"""Commands from the bus (docs/protocol.md, "Commands"): validated (CRC, alive counter, with a
+key their authentication), a MUTE refused once the mute budget is used up, then handed to the
+state machine by the daemon; the sender reads the result in the next status frame."""
 
 from __future__ import annotations
 
 import functools
+import logging
+from collections import Counter
+
+import can
 
 from vcs_edge.command_auth import freshness_file, load_key
 from vcs_edge.config import RobotConfig
 from vcs_edge.daemon.events import IoWorker
-from vcs_edge.daemon.states import Input
-from vcs_edge.frames import CommandCode, CommandValidator, Protocol
+from vcs_edge.daemon.mute import Mute
+from vcs_edge.daemon.states import Action, Input, Transition
+from vcs_edge.daemon.supervisor import RateLimitedLog
+from vcs_edge.frames import (
+    Command,
+    CommandCode,
+    CommandResult,
+    CommandValidator,
+    DaemonState,
+    FrameRejected,
+    Protocol,
+)
+
+log = logging.getLogger("vcs_edge.daemon")
 
 COMMAND_INPUT = {
     CommandCode.ADAPT_REQ: Input.ADAPT_REQ,
@@ -48,3 +65,57 @@ def command_validator(
         else None,
     )
     return validator, error
+
+
+class Commands:
+    def __init__(
+        self,
+        config: RobotConfig,
+        protocol: Protocol,
+        worker: IoWorker,
+        counts: Counter[str],
+        ratelog: RateLimitedLog,
+        mute: Mute,
+        *,
+        persist: bool,
+    ) -> None:
+        self.validator, self.freshness_error = command_validator(
+            config, protocol, worker, persist=persist
+        )
+        self._counts = counts
+        self._ratelog = ratelog
+        self._mute = mute
+        self._sup = config.supervision
+
+    def accept(self, msg: can.Message, now: float, *, mute_starts: bool) -> Command | None:
+        """The command in ``msg`` for the state machine, or None: rejected by the validator,
+        or a MUTE that would start a mute (``mute_starts``) with no mute budget left."""
+        try:
+            command = self.validator.validate(msg)
+        except FrameRejected as exc:
+            self._counts["commands_rejected"] += 1
+            self._ratelog.log(logging.WARNING, "command", now, "command rejected: %s", exc)
+            return None
+        if command.code is CommandCode.MUTE and mute_starts and not self._mute.allowed(now):
+            self.validator.last_result = CommandResult.REFUSED
+            self._counts["commands_refused"] += 1
+            self._counts["mutes_over_budget"] += 1
+            log.warning(
+                "command MUTE refused: the mute budget (%g s in any %g s) is used up",
+                self._sup.mute_budget_s,
+                self._sup.mute_window_s,
+            )
+            return None
+        return command
+
+    def applied(self, command: Command, tr: Transition, state: DaemonState) -> None:
+        """What the state machine made of ``command`` (``tr``, now in ``state``)."""
+        if Action.REFUSE in tr.actions:
+            self.validator.last_result = CommandResult.REFUSED
+            self._counts["commands_refused"] += 1
+            log.warning("command %s refused in state %s", command.code.name, state.name)
+        else:
+            self._counts["commands_accepted"] += 1
+            log.info(
+                "command %s(%d) accepted; state %s", command.code.name, command.argument, state.name
+            )

@@ -30,7 +30,7 @@ import can
 
 from vcs_edge.config import Mode, Reaction, RobotConfig
 from vcs_edge.daemon.bus_health import BusHealth
-from vcs_edge.daemon.commands import COMMAND_INPUT, command_validator
+from vcs_edge.daemon.commands import COMMAND_INPUT, Commands
 from vcs_edge.daemon.events import IoWorker
 from vcs_edge.daemon.heartbeat import Heartbeat
 from vcs_edge.daemon.incidents import Incidents
@@ -43,10 +43,7 @@ from vcs_edge.daemon.stop_sender import StopSender
 from vcs_edge.daemon.supervisor import RateLimitedLog
 from vcs_edge.detector import Decision, Detector, SensitivityState
 from vcs_edge.frames import (
-    CommandCode,
-    CommandResult,
     DaemonState,
-    FrameRejected,
     Status,
     StatusCounters,
     StopReason,
@@ -87,9 +84,6 @@ class Daemon:
         pc = config.protocol
         sup = config.supervision
         self.worker = worker if worker is not None else IoWorker()
-        self.validator, self._freshness_error = command_validator(
-            config, self.protocol, self.worker, persist=persist
-        )
         self._cmd_key = (self.protocol.command.frame_id, self.protocol.command.is_extended)
         self.pipeline = Pipeline(config.codec(), config.detector, config.pairing)
         self.n_joints = config.n_joints
@@ -113,6 +107,15 @@ class Daemon:
         self.recorder = self.incidents.recorder  # the per-sample ring every sample enters
         self._merger = EventMerger(config.events.rearm_s)
         self.mute = Mute(MuteBudget(sup.mute_budget_s, sup.mute_window_s), sup.mute_max_s)
+        self.commands = Commands(
+            config,
+            self.protocol,
+            self.worker,
+            self.counts,
+            self._ratelog,
+            self.mute,
+            persist=persist,
+        )
         self.reset_guard = ResetGuard()
 
         self.state = DaemonState.STARTING
@@ -149,11 +152,12 @@ class Daemon:
     def start(self, now: float) -> None:
         """Load the learned state and go from STARTING to IDLE (call once the bus is open)."""
         self.profiles.load(self.detector, self.counts, now)
-        if self._freshness_error is not None:
+        freshness_error = self.commands.freshness_error
+        if freshness_error is not None:
             self.counts["freshness_corrupt"] += 1
-            log.error("command freshness: %s", self._freshness_error)
-        if self.validator.auth is not None:
-            log.info("commands authenticated; last freshness %d", self.validator.freshness)
+            log.error("command freshness: %s", freshness_error)
+        if self.commands.validator.auth is not None:
+            log.info("commands authenticated; last freshness %d", self.commands.validator.freshness)
         self.bus.received(now)
         self._apply(Input.READY, now)
         self.heartbeat.start(now)
@@ -244,46 +248,14 @@ class Daemon:
         self.recorder.add(step, self.state)
 
     def _on_command(self, msg: can.Message, now: float) -> None:
-        try:
-            command = self.validator.validate(msg)
-        except FrameRejected as exc:
-            self.counts["commands_rejected"] += 1
-            self._ratelog.log(logging.WARNING, "command", now, "command rejected: %s", exc)
-            self._report_soon(now)
-            return
-        if command.code is CommandCode.MUTE and self._mute_over_budget(now):
-            sup = self.config.supervision
-            self.validator.last_result = CommandResult.REFUSED
-            self.counts["commands_refused"] += 1
-            self.counts["mutes_over_budget"] += 1
-            log.warning(
-                "command MUTE refused: the mute budget (%g s in any %g s) is used up",
-                sup.mute_budget_s,
-                sup.mute_window_s,
-            )
-            self._report_soon(now)
-            return
-        tr = self._apply(COMMAND_INPUT[command.code], now, argument=command.argument)
-        if Action.REFUSE in tr.actions:
-            self.validator.last_result = CommandResult.REFUSED
-            self.counts["commands_refused"] += 1
-            log.warning("command %s refused in state %s", command.code.name, self.state.name)
-        else:
-            self.counts["commands_accepted"] += 1
-            log.info(
-                "command %s(%d) accepted; state %s",
-                command.code.name,
-                command.argument,
-                self.state.name,
-            )
-        self._report_soon(now)  # the sender sees the result in the next status frame
-
-    def _mute_over_budget(self, now: float) -> bool:
-        """A MUTE the state machine would start, with nothing left of the mute budget."""
         starts = (
             Action.START_MUTE in transition(self.state, Input.MUTE, observe=self.observe).actions
         )
-        return starts and not self.mute.allowed(now)
+        command = self.commands.accept(msg, now, mute_starts=starts)
+        if command is not None:
+            tr = self._apply(COMMAND_INPUT[command.code], now, argument=command.argument)
+            self.commands.applied(command, tr, self.state)
+        self._report_soon(now)  # the sender sees the result in the next status frame
 
     def _on_error_frame(self, msg: can.Message, now: float) -> None:
         detail = self.bus.error_frame(msg, now)
@@ -538,8 +510,8 @@ class Daemon:
             bias_generation=det.bias_generation,
             counter=self.heartbeat.status_counter,
             last_stop_reason=self.last_stop_reason,
-            last_command_counter=self.validator.last_seen_counter,
-            last_command_result=self.validator.last_result,
+            last_command_counter=self.commands.validator.last_seen_counter,
+            last_command_result=self.commands.validator.last_result,
             incomplete_run=self.pipeline.pairer.consecutive_incomplete,
             state_rejected=self.profiles.rejected > 0,
             mute_budget_used=self._mute_left <= 0.0,
@@ -554,8 +526,10 @@ class Daemon:
         p = self.pipeline
         stats = p.pairer.stats()
         return StatusCounters(
-            frames=p.frames + self.validator.accepted + sum(self.validator.rejected.values()),
-            rejected=p.rejected_total + sum(self.validator.rejected.values()),
+            frames=p.frames
+            + self.commands.validator.accepted
+            + sum(self.commands.validator.rejected.values()),
+            rejected=p.rejected_total + sum(self.commands.validator.rejected.values()),
             incomplete=stats.incomplete + stats.missed,
             counter=self.heartbeat.counters_counter,
             time_anomalies=p.timebase.total,

@@ -168,7 +168,7 @@ class Telemetry:
         pipeline = d.pipeline
         one(mc.FRAMES, pipeline.frames)
         rejected = dict(pipeline.rejected)
-        for reason, n in d.validator.rejected.items():
+        for reason, n in d.commands.validator.rejected.items():
             rejected[reason] = rejected.get(reason, 0) + n
         v[mc.REJECTED.name] = [
             ((r.value,), float(n))
