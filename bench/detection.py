@@ -54,7 +54,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines import momentum
-from bench.common import cached_json, fan_out, git_commit, machine
+from bench.common import cached_json, fan_out, git_commit, machine, new_figure
 from vcs_edge.detector import DEFAULT, BatchResult, Detector, DetectorParams
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -222,8 +222,8 @@ def _sim_digest() -> str:
 @dataclass
 class RunData:
     t: np.ndarray[Any, Any]
-    i: np.ndarray[Any, Any]
-    idm: np.ndarray[Any, Any]
+    measured: np.ndarray[Any, Any]
+    feedforward: np.ndarray[Any, Any]
     cycle_start: np.ndarray[Any, Any]
     contact_force: np.ndarray[Any, Any]
     q: np.ndarray[Any, Any]
@@ -234,7 +234,7 @@ class RunData:
     idm_check_a: float  # |I_DM(rebuilt controller model) − recorded I_DM|, A
 
 
-ARRAYS = ("t", "i", "idm", "cycle_start", "contact_force", "q", "qd")
+ARRAYS = ("t", "measured", "feedforward", "cycle_start", "contact_force", "q", "qd")
 
 
 def simulate(spec: RunSpec, cache: bool = True) -> RunData:
@@ -282,7 +282,7 @@ def _idm_check(sim: Any, rows: Sequence[Any]) -> float:
     """The observer's rebuilt controller model must give the recorded I_DM (first cycle)."""
     ref = sim.reference
     k = np.arange(0, min(ref.n_samples, len(rows)), max(1, ref.n_samples // 60))
-    idm = np.array([rows[j].idm for j in k])
+    idm = np.array([rows[j].feedforward for j in k])
     cm = momentum.controller_model(sim.config)
     return momentum.check_against_feedforward(cm, ref.q[k], ref.qd[k], ref.qdd[k], idm)
 
@@ -304,8 +304,8 @@ def run_detector(data: RunData, params: DetectorParams, adaptive: bool) -> Batch
     if adaptive:
         starts = np.flatnonzero(data.cycle_start)
         req[starts[0] if len(starts) else 0] = True
-    det = Detector(data.i.shape[1], params)
-    return det.run_batch(data.t, data.i, data.idm, req, data.cycle_start)
+    det = Detector(data.measured.shape[1], params)
+    return det.run_batch(data.t, data.measured, data.feedforward, req, data.cycle_start)
 
 
 def baseline_signals(
@@ -316,7 +316,7 @@ def baseline_signals(
     out = {"constant": np.abs(residue)}
     cm = momentum.controller_model(spec.config())
     terms = momentum.observer_terms(
-        momentum.MujocoDynamics(cm.model), data.q, data.qd, data.i * cm.k_torque, cm.friction
+        momentum.MujocoDynamics(cm.model), data.q, data.qd, data.measured * cm.k_torque, cm.friction
     )
     for k_o in sorted({plan.k_o, *plan.k_o_sweep}):
         r = momentum.aligned(momentum.residual(data.t, terms, k_o))
@@ -470,7 +470,7 @@ def _closed_loop(spec: RunSpec, data: RunData, trip_sample: int, plan: Plan) -> 
     for k in range(n):
         s = sim.step()
         if k <= trip_sample:  # before the stop the closed loop must see the cached samples
-            worst = max(worst, float(np.max(np.abs(np.asarray(s.i) - data.i[k]))))
+            worst = max(worst, float(np.max(np.abs(np.asarray(s.measured) - data.measured[k]))))
         if k == trip_sample:
             sim.request_stop("bench")
     res = sim.result
@@ -583,8 +583,7 @@ def evaluate(plan: Plan, workers: int = 2, cache: bool = True) -> dict[str, Any]
     return report
 
 
-def _call(job: tuple[Callable[[Any], Any], Any]) -> Any:
-    fn, arg = job
+def _call(fn: Callable[[Any], Any], arg: Any) -> Any:
     return fn(arg)
 
 
@@ -929,21 +928,12 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _new_figure(size: tuple[float, float]) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
 def _plot_materials(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -> Path:
     """Fig. 15: the measured current during the contact with each material (joints 2, 3, 5,
     the axes of the vertical move), time from the first contact, adaptive detection marked."""
     seed = plan.seeds[0]
     joints = (2, 3, 5)
-    fig = _new_figure((11.0, 3.6))
+    fig = new_figure((11.0, 3.6))
     axes = fig.subplots(1, len(joints), sharex=True)
     colors = {"cardboard": "#8c564b", "polystyrene": "#17becf", "foam": "#bcbd22"}
     for name in plan.materials:
@@ -957,8 +947,8 @@ def _plot_materials(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bo
         run = next(r for r in report["runs"] if r["scenario"] == name and r["seed"] == seed)
         det = run["methods"]["adaptive"]["detection_time_s"]
         for ax, j in zip(axes, joints, strict=True):
-            ax.plot(rel, data.i[lo:hi, j - 1], color=colors.get(mat), lw=0.9, label=mat)
-            ax.plot(rel, data.idm[lo:hi, j - 1], color=colors.get(mat), lw=0.6, ls=":")
+            ax.plot(rel, data.measured[lo:hi, j - 1], color=colors.get(mat), lw=0.9, label=mat)
+            ax.plot(rel, data.feedforward[lo:hi, j - 1], color=colors.get(mat), lw=0.6, ls=":")
             if det is not None:
                 ax.axvline(1000.0 * det, color=colors.get(mat), lw=1.0, ls="--")
     for ax, j in zip(axes, joints, strict=True):
@@ -979,7 +969,7 @@ def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
     """Detection time per method and scenario: median bars, min–max whiskers, misses noted."""
     scen = report["scenarios"]
     names = list(scen)
-    fig = _new_figure((max(7.0, 1.5 * len(names) + 2.0), 4.2))
+    fig = new_figure((max(7.0, 1.5 * len(names) + 2.0), 4.2))
     ax = fig.add_subplot()
     width = 0.8 / len(METHODS)
     for i, m in enumerate(METHODS):
@@ -1021,7 +1011,6 @@ def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    global CACHE_DIR
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="CI smoke: 250 Hz, 1 seed, 3 scenarios")
     ap.add_argument(
@@ -1046,9 +1035,7 @@ def main(argv: list[str] | None = None) -> int:
         help="PNG directory (full run: docs/img; --quick: a temporary directory)",
     )
     ap.add_argument("--no-cache", action="store_true")
-    ap.add_argument("--cache-dir", type=Path, default=None, help=f"default {CACHE_DIR}")
     ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--no-closed-loop", action="store_true")
     ap.add_argument(
         "--fixed-model",
         action="store_true",
@@ -1069,8 +1056,6 @@ def main(argv: list[str] | None = None) -> int:
         from vcs_edge.sim.arms import arm_spec
 
         plan = replace(plan, arm=arm_spec(args.robot).name)
-    if args.no_closed_loop:
-        plan = replace(plan, closed_loop=False)
     if args.fixed_model:
         plan = replace(plan, vary_model=False)
     out_dir = Path(tempfile.mkdtemp(prefix="vcs-detection-")) if args.quick else None
@@ -1078,8 +1063,6 @@ def main(argv: list[str] | None = None) -> int:
     json_path = args.json or (out_dir / results.name if out_dir else results)
     img_dir = args.img_dir or (out_dir if out_dir else IMG_DIR)
     cache = not args.no_cache
-    if args.cache_dir is not None:
-        CACHE_DIR = args.cache_dir  # read by the workers, which fork after this
 
     report = evaluate(plan, workers=args.workers, cache=cache)
     if not args.no_plots:

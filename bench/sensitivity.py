@@ -190,8 +190,8 @@ def run_case(
     # the applied Coll_bias (floor and guard included) when the ramp starts
     bias_at_ramp: dict[str, list[float]] = {}
     for s, request in common.samples_with_request(sim, round(duration * rate_hz), REQUEST_CYCLE):
-        db = basic_step(s.t, s.i, s.idm, False, s.cycle_start)
-        da = adapt_step(s.t, s.i, s.idm, request, s.cycle_start)
+        db = basic_step(s.t, s.measured, s.feedforward, False, s.cycle_start)
+        da = adapt_step(s.t, s.measured, s.feedforward, request, s.cycle_start)
         fb.update(s.t, s.contact_force, db.collision, db.motion)
         fa.update(s.t, s.contact_force, da.collision, da.motion)
         if not bias_at_ramp and s.t >= ramp.start_time:
@@ -214,10 +214,6 @@ def run_case(
         },
         "wall_s": round(time.perf_counter() - wall0, 2),
     }
-
-
-def _job(args: tuple[Case, int, float, float, DetectorParams]) -> dict[str, Any]:
-    return run_case(*args)
 
 
 # -- output ---------------------------------------------------------------------------------
@@ -304,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
         rates = rates[:1]
     jobs = [(c, s, args.rate, r, params) for r in rates for c in cases for s in seeds]
     started, wall0 = common.utc_now(), time.perf_counter()
-    runs = common.fan_out(_job, jobs, args.workers)
+    runs = common.fan_out(run_case, jobs, args.workers)
     wall = time.perf_counter() - wall0
     n_joints = len(runs[0]["modes"]["basic"]["force_n"])
     result: dict[str, Any] = {
