@@ -412,3 +412,31 @@ def test_transition_is_rule_for_every_state_input_and_mode(
 ) -> None:
     for event in Input:
         assert transition(state, event, observe=observe) == rule(state, event, observe=observe)
+
+
+# --- no thread unasked -----------------------------------------------------------------------
+
+
+def test_a_daemon_starts_no_thread_until_it_has_a_file_to_write(tmp_path: Path) -> None:
+    import threading
+
+    from vcs_edge.daemon import Daemon
+
+    config = dataclasses.replace(
+        CONFIG,
+        state=dataclasses.replace(CONFIG.state, dir=tmp_path / "state"),
+        events=dataclasses.replace(CONFIG.events, dir=tmp_path / "events"),
+    )
+    def io_threads() -> set[int | None]:
+        return {t.ident for t in threading.enumerate() if t.name == "vcs-edge-io"}
+
+    before = io_threads()  # other tests' writers may still be ending: only new ones count
+    daemon = Daemon(config, lambda msg: None)
+    assert not io_threads() - before  # constructing it starts nothing
+    done = threading.Event()
+    daemon.worker.submit(done.set)  # the first job starts the writer thread
+    assert done.wait(5.0)
+    started = io_threads() - before
+    assert len(started) == 1
+    daemon.worker.close()
+    assert not io_threads() & started
