@@ -9,6 +9,7 @@ running a stale build, or why nothing was compiled.
 
 from __future__ import annotations
 
+import importlib.machinery
 import importlib.util
 import json
 import os
@@ -65,6 +66,26 @@ BUILD_COMMANDS = {"build", "build_ext", "bdist_wheel", "editable_wheel", "develo
 """The setup.py commands that compile; metadata queries (egg_info, dist_info, sdist) do not."""
 
 
+def _current(b: ModuleType, manifest: Path) -> bool:
+    """Whether the extensions beside the sources were built from exactly these sources and this
+    setup.py, so that compiling again would make the same files: the README's line 2 after its
+    line 1, or a second ``pip install -e``. The digests are the ones the package checks at import
+    time (``_build.decide``); a changed source, a missing extension or another interpreter's
+    suffix compiles again."""
+    compiled, _ = b.decide(manifest, os.environ)
+    if not compiled:
+        return False
+    record = json.loads(manifest.read_text(encoding="utf-8"))
+    if record.get("setup") != b.source_digest(Path(__file__).resolve()):
+        return False
+    package, _, name = b.GROUP.rpartition(".")
+    group_dir = HERE.joinpath(*package.split("."))
+    return any(
+        (group_dir / f"{name}__mypyc{suffix}").exists()
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES
+    )
+
+
 def ext_modules() -> list[object]:
     if not BUILD_COMMANDS.intersection(sys.argv[1:]):
         return []
@@ -72,11 +93,17 @@ def ext_modules() -> list[object]:
     manifest = HERE / "vcs_edge" / b.MANIFEST
     extensions: list[object] = []
     why = _why_not(b)
+    if why is None and _current(b, manifest):
+        print("vcs-edge: the compiled hot path is current (same sources): kept", file=sys.stderr)
+        return []
     if why is None:
         extensions, why = _mypycify(b)
     record: dict[str, object]
     if why is None:
-        record = {"sources": {m: b.source_digest(b.source_path(m)) for m in b.COMPILED}}
+        record = {
+            "sources": {m: b.source_digest(b.source_path(m)) for m in b.COMPILED},
+            "setup": b.source_digest(Path(__file__).resolve()),
+        }
         print("vcs-edge: compiling the hot path with mypyc", file=sys.stderr)
     else:
         record = {"why": why}

@@ -66,8 +66,9 @@ GROUP = "vcs_edge.detector._compiled"
 """mypyc's group name: its shared library is ``vcs_edge/detector/_compiled__mypyc*.so``."""
 
 MANIFEST = "_compiled_sources.json"
-"""Written by ``setup.py`` beside this file: ``{"sources": {module: SHA-256 of its source}}``
-when it compiled, ``{"why": reason}`` when it did not."""
+"""Written by ``setup.py`` beside this file: ``{"sources": {module: SHA-256 of its source},
+"setup": SHA-256 of setup.py}`` when it compiled (a second install with the same digests keeps
+the extensions), ``{"why": reason}`` when it did not."""
 
 PURE_ENV = "VCS_EDGE_PURE_PYTHON"
 
