@@ -28,7 +28,7 @@ STOP_RETRY_S = 0.01  # a pending stop frame's first copy is tried again this oft
 
 
 @dataclass(slots=True)
-class StopEvent:
+class StopBurst:
     """One stop event: one alive counter, K copies. ``delivered``: a copy reached a bus."""
 
     mask: int
@@ -56,9 +56,9 @@ class StopSender:
         self._ratelog = ratelog
         self._wake = wake
         self._counter = 0  # the next event's alive counter (the encoder wraps it)
-        self._queue: deque[tuple[float, StopEvent, can.Message]] = deque()
-        self._latest: StopEvent | None = None  # the latest stop sent or attempted
-        self.pending: StopEvent | None = None  # not (completely) sent yet: retried
+        self._queue: deque[tuple[float, StopBurst, can.Message]] = deque()
+        self._latest: StopBurst | None = None  # the latest stop sent or attempted
+        self.pending: StopBurst | None = None  # not (completely) sent yet: retried
         self._retry_at = 0.0
 
     def send(self, mask: int, reason: StopReason, now: float) -> bool:
@@ -67,7 +67,7 @@ class StopSender:
         self._counter = counter + 1
         # The first copy is encoded and sent alone, before anything else; the repeats after.
         sent = self._bus.transmit(self._encode(StopFrame(mask, reason, counter, 0)), now, stop=True)
-        event = StopEvent(mask, reason, counter, now)
+        event = StopBurst(mask, reason, counter, now)
         self._latest = event
         self._wake(now)
         if sent:
@@ -88,7 +88,7 @@ class StopSender:
         )
         return False
 
-    def _delivered(self, event: StopEvent, now: float) -> None:
+    def _delivered(self, event: StopBurst, now: float) -> None:
         """The first copy of ``event`` was sent: count it and schedule its K−1 repeats."""
         if not event.delivered:
             event.delivered = True
@@ -120,7 +120,7 @@ class StopSender:
         if self.pending is not None:
             self._wake(now)
 
-    def drop_pending(self) -> StopEvent | None:
+    def drop_pending(self) -> StopBurst | None:
         """A RESET: the pending stop, if any, is dropped (returned, to be reported)."""
         pending = self.pending
         self.pending = None
