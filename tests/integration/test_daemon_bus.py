@@ -76,7 +76,7 @@ def test_collision_latches_until_reset(rig):
     assert len(rig.stops()) == 3  # one event, K = 3 copies, no new stop while latched
     rig.send_command(CommandCode.RESET)
     assert rig.daemon.state is DaemonState.IDLE
-    assert rig.daemon.last_stop_reason is None
+    assert rig.daemon.stops.last_reason is None
     rig.run(0.1)
     status = rig.statuses(rig.received())[-1]
     assert status.state is DaemonState.MONITORING

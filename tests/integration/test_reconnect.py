@@ -617,7 +617,7 @@ def test_the_stop_of_a_bus_fault_reaches_the_bus_once_it_is_back(simulate: Simul
     daemon = loop.daemon
     assert daemon.counts["stops_sent"] == 1 and daemon.counts["stops_failed"] == 1
     assert daemon.counts["stops_resent"] == 1
-    assert daemon.last_stop_reason is StopReason.FAULT_BUS
+    assert daemon.stops.last_reason is StopReason.FAULT_BUS
     assert "stop_pending" not in daemon.status_line()
 
 
@@ -671,4 +671,4 @@ def test_a_reset_drops_a_stop_that_never_reached_a_bus(simulate: Simulate) -> No
     assert daemon.counts["stops_failed"] == 2 and daemon.counts["stops_dropped"] == 1
     assert daemon.counts["bus_faults"] == 2  # before and after the RESET
     assert daemon.state is DaemonState.FAULT
-    assert daemon.last_stop_reason is StopReason.FAULT_BUS
+    assert daemon.stops.last_reason is StopReason.FAULT_BUS

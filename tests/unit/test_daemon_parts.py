@@ -297,7 +297,7 @@ class WatchRig:
         self.codec = CONFIG.codec()
         self.pipeline = Pipeline(self.codec, CONFIG.detector, CONFIG.pairing)
         self.counts: Counter[str] = Counter()
-        self.watch = InputWatch(self.pipeline, self.counts, ratelog(), foreign_tx_fault)
+        self.watch = InputWatch(self.pipeline, self.counts, ratelog(), foreign_tx_fault, 0.05)
         self.k = 0
 
     def cycle(self, now: float) -> str | None:

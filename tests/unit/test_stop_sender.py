@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vcs_edge.config import RobotConfig, load_config
+from vcs_edge.config import Reaction, RobotConfig, load_config
 from vcs_edge.daemon.bus_health import BusHealth
 from vcs_edge.daemon.stop_sender import STOP_RETRY_S, StopSender
 from vcs_edge.daemon.supervisor import RateLimitedLog
@@ -52,7 +52,7 @@ class Wire:
 
 
 class Rig:
-    def __init__(self, config: RobotConfig = CONFIG) -> None:
+    def __init__(self, config: RobotConfig = CONFIG, *, observe: bool = False) -> None:
         self.protocol = config.protocol_frames()
         self.wire = Wire(self.protocol)
         self.counts: Counter[str] = Counter()
@@ -60,7 +60,14 @@ class Rig:
         ratelog = RateLimitedLog(logging.getLogger("test.stop_sender"), 10.0)
         self.bus = BusHealth(self.wire, config.supervision, self.counts, ratelog, self.woken.append)
         self.stops = StopSender(
-            self.protocol, config.protocol, self.bus, self.counts, ratelog, self.woken.append
+            self.protocol,
+            config.protocol,
+            config.supervision,
+            self.bus,
+            self.counts,
+            ratelog,
+            self.woken.append,
+            observe=observe,
         )
         self.bus.on_works = self.stops.retry_now  # as the daemon wires them
         self.bus.opened(T0)
@@ -216,21 +223,54 @@ def test_a_new_stop_supersedes_a_pending_one() -> None:
     assert {s.counter for s in rig.wire.stops()} == {1}  # the old event never went out
 
 
-def test_drop_pending_returns_the_pending_stop_once() -> None:
+def test_clear_drops_the_pending_stop_and_counts_it_once() -> None:
     rig = Rig()
-    assert rig.stops.drop_pending() is None
+    rig.stops.clear()
+    assert rig.counts["stops_dropped"] == 0
     rig.wire.failing = True
-    rig.stops.send(7, StopReason.FAULT_INPUT_LOSS, T0)
-    dropped = rig.stops.drop_pending()
-    assert dropped is not None and (dropped.mask, dropped.reason) == (
-        7,
-        StopReason.FAULT_INPUT_LOSS,
-    )
-    assert rig.stops.pending is None and rig.stops.drop_pending() is None
+    rig.stops.stop(7, StopReason.FAULT_INPUT_LOSS, T0)
+    assert rig.stops.last_reason is StopReason.FAULT_INPUT_LOSS and not rig.stops.last_sent
+    assert rig.stops.pending is not None
+    rig.stops.clear()
+    rig.stops.clear()
+    assert rig.counts["stops_dropped"] == 1
+    assert rig.stops.pending is None and rig.stops.last_reason is None
     assert rig.stops.deadline(bus_down=False) == float("inf")
     rig.wire.failing = False
     rig.poll_until(T0 + 0.05)
     assert rig.wire.stops() == []  # a RESET dropped it: it is not sent late
+
+
+@pytest.mark.parametrize(
+    ("key", "reason"),
+    [
+        ("input_loss_reaction", StopReason.FAULT_INPUT_LOSS),
+        ("bus_fault_reaction", StopReason.FAULT_BUS),
+        ("foreign_tx_reaction", StopReason.FAULT_FOREIGN_TX),
+        ("internal_fault_reaction", StopReason.FAULT_INTERNAL),
+    ],
+)
+def test_a_report_reaction_suppresses_that_fault_stop_only(key: str, reason: StopReason) -> None:
+    sup = dataclasses.replace(CONFIG.supervision, **{key: Reaction.REPORT})
+    rig = Rig(dataclasses.replace(CONFIG, supervision=sup))
+    rig.stops.stop(1, reason, T0)
+    assert rig.wire.stops() == [] and not rig.stops.last_sent
+    assert rig.counts["stops_suppressed"] == 1 and rig.stops.last_reason is reason
+    others = [r for r in StopReason if r is not reason]
+    for i, other in enumerate(others):
+        rig.stops.stop(1, other, T0 + 0.1 * (i + 1))
+        assert rig.stops.last_sent and rig.stops.last_reason is other
+    assert rig.counts["stops_suppressed"] == 1
+    assert [s.reason for s in rig.wire.stops() if s.repeat == 0] == others
+
+
+def test_observe_mode_suppresses_every_stop() -> None:
+    rig = Rig(observe=True)
+    for i, reason in enumerate(StopReason):
+        rig.stops.stop(0b11, reason, T0 + i)
+        assert not rig.stops.last_sent and rig.stops.last_reason is reason
+    rig.poll_until(T0 + len(StopReason))
+    assert rig.wire.stops() == [] and rig.counts["stops_suppressed"] == len(StopReason)
 
 
 def test_interval_zero_sends_all_copies_in_the_call() -> None:

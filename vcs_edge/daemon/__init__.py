@@ -11,10 +11,11 @@
 See docs/daemon.md.
 """
 
-from vcs_edge.daemon.core import Daemon, joint_mask
+from vcs_edge.daemon.core import Daemon
 from vcs_edge.daemon.events import EventRecorder, IoWorker
 from vcs_edge.daemon.loop import DaemonLoop, open_bus, receive_filters
 from vcs_edge.daemon.states import Action, Input, Transition, transition
+from vcs_edge.daemon.stop_sender import joint_mask
 from vcs_edge.daemon.store import StateStore
 from vcs_edge.daemon.systemd import Notifier
 

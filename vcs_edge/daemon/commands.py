@@ -87,6 +87,15 @@ class Commands:
         self._mute = mute
         self._sup = config.supervision
 
+    def start(self) -> None:
+        """At the daemon's start: say whether commands are authenticated, and whether their
+        kept freshness was unreadable (counted)."""
+        if self.freshness_error is not None:
+            self._counts["freshness_corrupt"] += 1
+            log.error("command freshness: %s", self.freshness_error)
+        if self.validator.auth is not None:
+            log.info("commands authenticated; last freshness %d", self.validator.freshness)
+
     def accept(self, msg: can.Message, now: float, *, mute_starts: bool) -> Command | None:
         """The command in ``msg`` for the state machine, or None: rejected by the validator,
         or a MUTE that would start a mute (``mute_starts``) with no mute budget left."""

@@ -4,18 +4,17 @@ status and counter frames, state files and event files.
 The loop that owns the bus (:mod:`vcs_edge.daemon.loop`) calls :meth:`Daemon.handle_message`
 for every received frame and :meth:`Daemon.poll` after each receive (timers). Time enters only
 as the ``now`` argument (a monotonic clock in the daemon, simulated time in a lock-step demo or
-a test); detector time comes from the frame timestamps. Frames leave through the ``send``
-callable given at construction.
+a test); detector time comes from the frame timestamps. Frames leave through ``send``.
 
 On a collision the first stop frame is handed to ``send`` inside :meth:`handle_message`, before
 any logging, event recording or file I/O; the K−1 repeats follow from :meth:`poll`.
 
-:class:`Daemon` dispatches; each job is a part with its own module: the stop frames
-(:class:`~.stop_sender.StopSender`: latch, repeats, a pending stop retried), what is known of
-the bus (:class:`~.bus_health.BusHealth`, which the loop reads to replace a broken bus), the
-learned state per profile (:class:`~.profiles.Profiles`), the status and counters frames
-(:class:`~.heartbeat.Heartbeat`), the state machine (:func:`~.states.transition`), the reset
-guard, the mute, the input watch and the incidents (event files, :class:`~.incidents.Incidents`).
+:class:`Daemon` dispatches frames and timers, and carries out the state machine's actions
+(:func:`~.states.transition`); each job is a part with its own module: the stop frames
+(:class:`~.stop_sender.StopSender`), the bus (:class:`~.bus_health.BusHealth`, which the loop
+asks whether to replace it), the learned state per profile (:class:`~.profiles.Profiles`), the
+status and counters frames (:class:`~.heartbeat.Heartbeat`, their content :mod:`~.report`),
+the commands, the reset guard, the mute, the input watch and the incidents (event files).
 """
 
 from __future__ import annotations
@@ -28,7 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from vcs_edge.config import Mode, Reaction, RobotConfig
+from vcs_edge.config import Mode, RobotConfig
+from vcs_edge.daemon import report
 from vcs_edge.daemon.bus_health import BusHealth
 from vcs_edge.daemon.commands import COMMAND_INPUT, Commands
 from vcs_edge.daemon.events import IoWorker
@@ -39,15 +39,10 @@ from vcs_edge.daemon.mute import Mute, MuteBudget
 from vcs_edge.daemon.profiles import Profiles
 from vcs_edge.daemon.reset_guard import ResetGuard
 from vcs_edge.daemon.states import LATCHED, SAMPLE_STATE, SUPERVISED, Action, Input, transition
-from vcs_edge.daemon.stop_sender import StopSender
+from vcs_edge.daemon.stop_sender import StopSender, joint_mask
 from vcs_edge.daemon.supervisor import RateLimitedLog
 from vcs_edge.detector import Decision, Detector, SensitivityState
-from vcs_edge.frames import (
-    DaemonState,
-    Status,
-    StatusCounters,
-    StopReason,
-)
+from vcs_edge.frames import DaemonState, Status, StatusCounters, StopReason
 from vcs_edge.pipeline import EventMerger, Pipeline, Step
 
 if TYPE_CHECKING:
@@ -57,14 +52,6 @@ log = logging.getLogger("vcs_edge.daemon")
 
 POLL_MAX_S = 0.05  # poll() runs at least this often (the loop's receive timeout)
 _LEARNING = (SensitivityState.INIT, SensitivityState.LEARNING)
-
-
-def joint_mask(decision: Decision) -> int:
-    mask = 0
-    for j, tripped in enumerate(decision.collision):
-        if tripped:
-            mask |= 1 << j
-    return mask
 
 
 class Daemon:
@@ -78,7 +65,6 @@ class Daemon:
         persist: bool = True,
     ) -> None:
         self.config = config
-        self._wall = wall_clock
         self.observe = config.mode is Mode.OBSERVE
         self.protocol = config.protocol_frames()
         pc = config.protocol
@@ -92,8 +78,13 @@ class Daemon:
         self._ratelog = RateLimitedLog(log, sup.log_interval_s)
         self._poll_due = 0.0  # poll() does nothing before this clock time (see _wake)
         self.bus = BusHealth(send, sup, self.counts, self._ratelog, self._wake)
-        self.inputs = InputWatch(self.pipeline, self.counts, self._ratelog, sup.foreign_tx_fault)
-        self.stops = StopSender(self.protocol, pc, self.bus, self.counts, self._ratelog, self._wake)
+        self.inputs = InputWatch(
+            self.pipeline, self.counts, self._ratelog, sup.foreign_tx_fault, sup.input_timeout_s
+        )
+        self.stops = StopSender(
+            self.protocol, pc, sup, self.bus, self.counts, self._ratelog, self._wake,
+            observe=self.observe,
+        )  # fmt: skip
         self.bus.on_works = self.stops.retry_now
         self.heartbeat = Heartbeat(self.protocol, pc, self.bus, self._status_at, self.counters)
         self.profiles = Profiles(
@@ -103,23 +94,20 @@ class Daemon:
             wall_clock,
             persist=persist,
         )
-        self.incidents = Incidents(config, self.worker, self.counts, wall_clock)
+        self.incidents = Incidents(
+            config, self.worker, self.counts, wall_clock, self.pipeline, self.stops, self.profiles
+        )
         self.recorder = self.incidents.recorder  # the per-sample ring every sample enters
         self._merger = EventMerger(config.events.rearm_s)
         self.mute = Mute(MuteBudget(sup.mute_budget_s, sup.mute_window_s), sup.mute_max_s)
         self.commands = Commands(
-            config,
-            self.protocol,
-            self.worker,
-            self.counts,
-            self._ratelog,
-            self.mute,
+            config, self.protocol, self.worker, self.counts, self._ratelog, self.mute,
             persist=persist,
-        )
+        )  # fmt: skip
         self.reset_guard = ResetGuard()
 
         self.state = DaemonState.STARTING
-        self.last_stop_reason: StopReason | None = None
+        self.armed = False
         self.last_decision: Decision | None = None
         """The decision of the last armed sample the detector tested (not rejected)."""
         self.on_sample: Callable[[Step], object] | None = None
@@ -131,12 +119,7 @@ class Daemon:
         """Why the metrics endpoint could not be served (the daemon runs without it)."""
         self.margins: Margins | None = None
         """Fed every decision's |R|/S_coll when the metrics endpoint is on (telemetry.py)."""
-        self._armed = False
-        self._last_sample_at = 0.0
-        self._mute_left = sup.mute_budget_s  # as of the last status frame
-        self._last_stop_sent = False  # whether the last transition's stop reached the bus
-        self._last_stamp = 0.0  # the frame stamp of the last sample (what events report)
-        self._last_placed = 0.0  # its placed time (the detector's)
+        self._last_step: Step | None = None  # the last sample's (what an incident reports)
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -152,12 +135,7 @@ class Daemon:
     def start(self, now: float) -> None:
         """Load the learned state and go from STARTING to IDLE (call once the bus is open)."""
         self.profiles.load(self.detector, self.counts, now)
-        freshness_error = self.commands.freshness_error
-        if freshness_error is not None:
-            self.counts["freshness_corrupt"] += 1
-            log.error("command freshness: %s", freshness_error)
-        if self.commands.validator.auth is not None:
-            log.info("commands authenticated; last freshness %d", self.commands.validator.freshness)
+        self.commands.start()
         self.bus.received(now)
         self._apply(Input.READY, now)
         self.heartbeat.start(now)
@@ -175,7 +153,9 @@ class Daemon:
     def handle_message(self, msg: can.Message, now: float) -> None:
         self.bus.received(now)
         if msg.is_error_frame:
-            self._on_error_frame(msg, now)
+            detail = self.bus.error_frame(msg, now)
+            if detail is not None:
+                self.bus_fault(now, detail)
             return
         if (msg.arbitration_id, msg.is_extended_id) == self._cmd_key:
             self._on_command(msg, now)
@@ -191,7 +171,7 @@ class Daemon:
             # Any state, unarmed included: Armed itself may be what is spoofed (a stop sent to
             # a robot that is really off costs nothing).
             self.fault(StopReason.FAULT_FOREIGN_TX, now, foreign)
-        if step is None and pipeline.pairer.fault and self._armed and self.state in SUPERVISED:
+        if step is None and pipeline.pairer.fault and self.armed and self.state in SUPERVISED:
             self.fault(
                 StopReason.FAULT_INPUT_LOSS,
                 now,
@@ -199,17 +179,13 @@ class Daemon:
             )
 
     def _on_step(self, step: Step, now: float) -> None:
-        sample = step.sample
         d = step.decision
         self.samples += 1
         if d is None or not d.rejected:
-            # Rejected samples do not count as input: a run of them while armed ends in
-            # FAULT_INPUT_LOSS after input_timeout_s, as a silence does.
-            self._last_sample_at = now
-        self._last_stamp = sample.t
-        self._last_placed = step.t
-        if step.armed is not self._armed:
-            self._armed = step.armed
+            self.inputs.heard_at = now
+        self._last_step = step
+        if step.armed is not self.armed:
+            self.armed = step.armed
             self._poll_due = now  # the input timeout starts or stops applying
             if not step.armed:
                 self.inputs.disarmed(now)
@@ -257,21 +233,16 @@ class Daemon:
             self.commands.applied(command, tr, self.state)
         self._report_soon(now)  # the sender sees the result in the next status frame
 
-    def _on_error_frame(self, msg: can.Message, now: float) -> None:
-        detail = self.bus.error_frame(msg, now)
-        if detail is not None:
-            self.bus_fault(now, detail)
-
     # --- faults (also called by the loop) --------------------------------------------------
 
     def bus_fault(self, now: float, detail: str) -> None:
         """A bus fault (FAULT_BUS). Further findings of the same outage (until a send succeeds
         again, or a RESET) are logged, not counted as faults again."""
-        if not self.bus.finding(now) and (self.state in LATCHED or not self._armed):
+        if not self.bus.finding(now) and (self.state in LATCHED or not self.armed):
             self._ratelog.log(logging.ERROR, "bus-outage", now, "bus still failing: %s", detail)
             return
         self.counts["bus_faults"] += 1
-        if not self._armed:
+        if not self.armed:
             # The FAULT reaction applies only while armed (a robot with its drives off cannot
             # hit anything): counted, logged, recorded and reconnected, without a latch that a
             # person must reset. A bus still failing once the robot is armed is a FAULT then.
@@ -282,13 +253,6 @@ class Daemon:
             self._record(Input.FAULT, self.state, StopReason.FAULT_BUS, None, detail, now)
             return
         self.fault(StopReason.FAULT_BUS, now, detail)
-
-    # --- the bus, as the loop sees it -------------------------------------------------------
-
-    def bus_lost(self, now: float) -> None:
-        """The loop closed the bus and is reconnecting: sends fail until :meth:`bus_opened`
-        (they are still counted), and they say nothing more about the bus."""
-        self.bus.lost()
 
     def bus_opened(self, now: float) -> None:
         """A new bus is open: judge it afresh, and send a pending stop frame at once."""
@@ -330,12 +294,12 @@ class Daemon:
             return tr
         if Action.SEND_STOP in actions:
             assert reason is not None
-            self._stop(0 if decision is None else joint_mask(decision), reason, now)
+            self.stops.stop(0 if decision is None else joint_mask(decision), reason, now)
             if decision is not None and reason is StopReason.COLLISION:
                 self.reset_guard.stopped(decision)
                 self.inputs.collision_stop(now)
         else:
-            self._last_stop_sent = False
+            self.stops.last_sent = False
         self.state = tr.state
         if Action.END_MUTE in actions:
             self.mute.end(now)
@@ -343,20 +307,13 @@ class Daemon:
             self.mute.start(now)
             self._wake(now)
         if Action.CLEAR_STOP in actions:
-            self.last_stop_reason = None
+            self.stops.clear()
             self.bus.end_outage()  # a bus still failing after a RESET is a new bus fault
-            dropped = self.stops.drop_pending()
-            if dropped is not None:
-                self.counts["stops_dropped"] += 1
-                log.warning(
-                    "RESET: the pending stop (%s) is dropped; it never reached a bus",
-                    dropped.reason.name,
-                )
         if Action.RESTART_DETECTOR in actions:
             self.pipeline.restart()
         if Action.GUARD_RESET in actions:
             self.reset_guard.reset(
-                after_collision=before is DaemonState.COLLISION, armed=self._armed
+                after_collision=before is DaemonState.COLLISION, armed=self.armed
             )
         if Action.APPLY_ADAPT in actions:
             self.pipeline.request_adapt()
@@ -373,36 +330,6 @@ class Daemon:
         self._report_soon(now)  # report state changes at once
         level = logging.WARNING if after in LATCHED else logging.INFO
         log.log(level, "state %s -> %s", before.name, after.name)
-
-    def _stop(self, mask: int, reason: StopReason, now: float) -> None:
-        """SEND_STOP: the stop frame, unless ``mode: observe`` or the fault's reaction is
-        ``report`` (counted as suppressed)."""
-        if reason is StopReason.COLLISION:
-            send = not self.observe
-        else:
-            send = not self.observe and self._reaction(reason) is Reaction.STOP
-        self.last_stop_reason = reason
-        if not send:
-            self._last_stop_sent = False
-            self.counts["stops_suppressed"] += 1
-            log.warning(
-                "would stop (%s, joints mask 0x%X): not sent (%s)",
-                reason.name,
-                mask,
-                "observe mode" if self.observe else "reaction: report",
-            )
-            return
-        self._last_stop_sent = self.stops.send(mask, reason, now)
-
-    def _reaction(self, reason: StopReason) -> Reaction:
-        sup = self.config.supervision
-        if reason is StopReason.FAULT_INPUT_LOSS:
-            return sup.input_loss_reaction
-        if reason is StopReason.FAULT_BUS:
-            return sup.bus_fault_reaction
-        if reason is StopReason.FAULT_FOREIGN_TX:
-            return sup.foreign_tx_reaction
-        return sup.internal_fault_reaction
 
     def _record(
         self,
@@ -421,13 +348,8 @@ class Daemon:
             decision,
             detail,
             now,
-            learned=self.detector.export_state(),
             last=self.last_decision,
-            profile=self.profiles.active,
-            stop_sent=self._last_stop_sent,
-            stop_pending=self.stops.pending is not None,
-            stamp=self._last_stamp,
-            placed=self._last_placed,
+            step=self._last_step,
         )
 
     # --- timers ----------------------------------------------------------------------------
@@ -436,7 +358,21 @@ class Daemon:
         """Run the timers. Cheap when nothing is due: called after every received frame."""
         if now < self._poll_due:
             return
-        self._poll(now)
+        bus = self.bus
+        self.stops.poll(now, bus_down=bus.down)
+        if self.state not in LATCHED:
+            bus.still_broken()
+        self._raise_bus_fault(now)
+        silence = self.inputs.silence(now) if self.armed and self.state in SUPERVISED else None
+        if silence is not None:
+            self.fault(StopReason.FAULT_INPUT_LOSS, now, silence)
+        if self.mute.expired(now):
+            log.warning("mute time limit reached")
+            self._apply(Input.MUTE_EXPIRED, now)
+        self.heartbeat.poll(now)
+        self._raise_bus_fault(now)  # from a send of this poll
+        self.recorder.poll(now)
+        self.profiles.maybe_save(self.detector, now)
         self._poll_due = min(self.next_deadline(now), now + POLL_MAX_S)
 
     @property
@@ -454,30 +390,6 @@ class Daemon:
         self.heartbeat.soon(now)
         self._wake(now)
 
-    def _poll(self, now: float) -> None:
-        bus = self.bus
-        self.stops.poll(now, bus_down=bus.down)
-        if self.state not in LATCHED:
-            bus.still_broken()
-        self._raise_bus_fault(now)
-        if (
-            self._armed
-            and self.state in SUPERVISED
-            and now - self._last_sample_at > self.config.supervision.input_timeout_s
-        ):
-            self.fault(
-                StopReason.FAULT_INPUT_LOSS,
-                now,
-                f"no complete sample for {now - self._last_sample_at:.3f} s",
-            )
-        if self.mute.expired(now):
-            log.warning("mute time limit reached")
-            self._apply(Input.MUTE_EXPIRED, now)
-        self.heartbeat.poll(now)
-        self._raise_bus_fault(now)  # from a send of this poll
-        self.recorder.poll(now)
-        self.profiles.maybe_save(self.detector, now)
-
     def _raise_bus_fault(self, now: float) -> None:
         detail = self.bus.take_fault()
         if detail is not None:
@@ -493,72 +405,23 @@ class Daemon:
         until = self.mute.until
         if until is not None:
             deadline = min(deadline, until)
-        if self._armed and self.state in SUPERVISED:
-            timeout = self.config.supervision.input_timeout_s
-            deadline = min(deadline, self._last_sample_at + timeout + 1e-4)
+        if self.armed and self.state in SUPERVISED:
+            deadline = min(deadline, self.inputs.silence_deadline())
         return deadline
 
-    # --- status ----------------------------------------------------------------------------
+    # --- status (mod:`.report`) -----------------------------------------------------------
 
     def status(self) -> Status:
-        det = self.detector
-        return Status(
-            state=self.state,
-            sensitivity=det.sensitivity,
-            armed=self._armed,
-            profile=self.profiles.active,
-            bias_generation=det.bias_generation,
-            counter=self.heartbeat.status_counter,
-            last_stop_reason=self.last_stop_reason,
-            last_command_counter=self.commands.validator.last_seen_counter,
-            last_command_result=self.commands.validator.last_result,
-            incomplete_run=self.pipeline.pairer.consecutive_incomplete,
-            state_rejected=self.profiles.rejected > 0,
-            mute_budget_used=self._mute_left <= 0.0,
-        )
+        return report.status(self)
 
     def _status_at(self, now: float) -> Status:
         """The status frame's content at ``now`` (the heartbeat's)."""
-        self._mute_left = self.mute.budget.left(now)
-        return self.status()
+        self.mute.report(now)
+        return report.status(self)
 
     def counters(self) -> StatusCounters:
-        p = self.pipeline
-        stats = p.pairer.stats()
-        return StatusCounters(
-            frames=p.frames
-            + self.commands.validator.accepted
-            + sum(self.commands.validator.rejected.values()),
-            rejected=p.rejected_total + sum(self.commands.validator.rejected.values()),
-            incomplete=stats.incomplete + stats.missed,
-            counter=self.heartbeat.counters_counter,
-            time_anomalies=p.timebase.total,
-        )
+        return report.counters(self)
 
     def status_line(self) -> str:
         """One human line (systemd STATUS=, logs)."""
-        det = self.detector
-        pipeline = self.pipeline
-        stats = pipeline.pairer.stats()
-        mute = " (muted)" if self.mute.until is not None else ""
-        pending = self.stops.pending
-        counts = self.counts
-        return (
-            f"{self.state.name}{mute} armed={int(self._armed)} profile={self.profiles.active} "
-            f"sensitivity={det.sensitivity.name} bias_gen={det.bias_generation} "
-            f"stop={self.last_stop_reason.name if self.last_stop_reason else '-'} "
-            f"frames={pipeline.frames} rejected={pipeline.rejected_total} "
-            f"incomplete={stats.incomplete + stats.missed} "
-            f"time_anomalies={pipeline.timebase.total} "
-            f"conflicts={pipeline.pairer.conflicts} suspect_trips={counts['suspect_trips']} "
-            f"mute_left={self._mute_left:.0f}s "
-            f"state_rejected={self.profiles.rejected} "
-            f"errors={counts['error_frames']} faults="
-            f"{sum(v for k, v in counts.items() if k.startswith('fault_'))} "
-            f"bus_faults={counts['bus_faults']} "
-            f"stops_sent={counts['stops_sent']} stops_failed={counts['stops_failed']} "
-            f"send_failures={counts['send_failures']}"
-            + (f" stop_pending={pending.reason.name}" if pending is not None else "")
-            + (" bus=broken" if self.bus.broken else "")
-            + (" metrics=unavailable" if self.metrics_error is not None else "")
-        )
+        return report.status_line(self)

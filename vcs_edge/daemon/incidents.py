@@ -17,10 +17,13 @@ from vcs_edge import __version__
 from vcs_edge.config import Mode, RobotConfig
 from vcs_edge.daemon.events import EventRecorder, IoWorker
 from vcs_edge.daemon.journal import JournalEvents
+from vcs_edge.daemon.profiles import Profiles
 from vcs_edge.daemon.states import Input
-from vcs_edge.detector import Decision, DetectorState
+from vcs_edge.daemon.stop_sender import StopSender
+from vcs_edge.detector import Decision
 from vcs_edge.frames import DaemonState, StopReason
 from vcs_edge.learning import joint_learning
+from vcs_edge.pipeline import Pipeline, Step
 
 
 class Incidents:
@@ -30,6 +33,9 @@ class Incidents:
         worker: IoWorker,
         counts: Counter[str],
         wall_clock: Callable[[], float],
+        pipeline: Pipeline,
+        stops: StopSender,
+        profiles: Profiles,
     ) -> None:
         ev = config.events
         self.journal = JournalEvents.from_config(config.robot.name, ev.journal)
@@ -54,6 +60,9 @@ class Incidents:
         self._wall = wall_clock
         self._observe = config.mode is Mode.OBSERVE
         self._params = config.detector
+        self._pipeline = pipeline
+        self._stops = stops
+        self._profiles = profiles
 
     def record(
         self,
@@ -65,17 +74,12 @@ class Incidents:
         detail: str,
         now: float,
         *,
-        learned: DetectorState,
         last: Decision | None,
-        profile: int,
-        stop_sent: bool,
-        stop_pending: bool,
-        stamp: float,
-        placed: float,
+        step: Step | None,
     ) -> None:
         """An incident at clock ``now``: a TRIP (``decision`` the tripping sample's) or a FAULT.
-        ``stamp`` and ``placed`` are the last sample's frame stamp and placed time; ``last`` the
-        last tested decision (its applied bias goes into the learning summary)."""
+        ``step`` is the last sample's (None: none yet), ``last`` the last tested decision (its
+        applied bias goes into the learning summary)."""
         counts = self._counts
         if event is Input.TRIP:
             kind = "collision"
@@ -90,19 +94,22 @@ class Incidents:
         counts[f"event_{kind}"] += 1
         if decision is not None:
             last = decision
+        stamp, placed = (0.0, 0.0) if step is None else (step.sample.t, step.t)
         meta: dict[str, Any] = {
             "reason": reason.name if reason else None,
             "state_before": before.name,
             "state_after": after.name,
-            "profile": profile,
+            "profile": self._profiles.active,
             "detail": detail,
             "wall_time": self._wall(),
-            "stop_sent": stop_sent,
-            "stop_pending": stop_pending,
+            "stop_sent": self._stops.last_sent,
+            "stop_pending": self._stops.pending is not None,
             "learning": [
                 j.as_json()
                 for j in joint_learning(
-                    learned, self._params, None if last is None else last.coll_bias
+                    self._pipeline.detector.export_state(),
+                    self._params,
+                    None if last is None else last.coll_bias,
                 )
             ],
         }

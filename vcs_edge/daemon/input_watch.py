@@ -7,6 +7,9 @@ FAULT_FOREIGN_TX (the daemon raises it). A collision stop within :data:`SUSPECT_
 frame that contradicted a sample already used (in either order: the filtered residue peaks a
 few cycles after a polluted sample) may be a foreign transmitter's doing: the stop stands (it
 is the safe side); it is counted once as ``suspect_trips``.
+
+The input timeout: no counted sample for ``supervision.input_timeout_s`` while armed and
+monitoring is a FAULT_INPUT_LOSS (the daemon asks :meth:`InputWatch.silence`).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ class InputWatch:
         counts: Counter[str],
         ratelog: RateLimitedLog,
         foreign_tx_fault: int,
+        input_timeout_s: float,
     ) -> None:
         self._pipeline = pipeline
         self._counts = counts
@@ -44,6 +48,19 @@ class InputWatch:
         self._late_conflict_at = -math.inf  # the last frame that contradicted an emitted cycle
         self._collision_stop_at = -math.inf  # the last collision stop sent
         self._suspect_counted = True
+        self._timeout_s = input_timeout_s
+        self.heard_at = 0.0
+        """When the last sample that counts as input came (a rejected one does not: a run of
+        them while armed ends in FAULT_INPUT_LOSS, as a silence does)."""
+
+    def silence(self, now: float) -> str | None:
+        """The detail of a FAULT_INPUT_LOSS, if no counted sample came for the input timeout."""
+        quiet = now - self.heard_at
+        return f"no complete sample for {quiet:.3f} s" if quiet > self._timeout_s else None
+
+    def silence_deadline(self) -> float:
+        """When :meth:`silence` finds a fault, if no sample comes before."""
+        return self.heard_at + self._timeout_s + 1e-4
 
     def check(self, now: float, *, sample: bool) -> str | None:
         """After a frame (``sample``: it completed a cycle): log what is new; the detail of a

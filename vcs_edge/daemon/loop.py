@@ -300,7 +300,7 @@ class DaemonLoop:
         bus already had its delay in service), then with growing delays while opening fails."""
         bus = self._bus
         self._bus = None
-        self.daemon.bus_lost(self._clock())
+        self.daemon.bus.lost()
         if bus is not None:
             try:
                 bus.shutdown()

@@ -59,6 +59,11 @@ class Mute:
         self.budget = budget
         self._max_s = max_s
         self.until: float | None = None  # the running mute's time limit
+        self.left = budget.budget_s  # of the budget, as of the last status frame (:meth:`report`)
+
+    def report(self, now: float) -> None:
+        """The status frame is built at ``now``: what is left of the budget then."""
+        self.left = self.budget.left(now)
 
     def allowed(self, now: float) -> bool:
         """Whether a MUTE now would get any time: what is left of the budget."""

@@ -6,6 +6,9 @@ bus did not take is not reported as sent: the stop stays *pending* and its first
 again every :data:`STOP_RETRY_S`, and at once when the bus works again, until a bus takes it;
 then its K copies go out as scheduled. A failed repeat of the latest stop makes it pending
 again, with all K copies (the receiver ignores copies of a counter it has acted on).
+
+:meth:`StopSender.stop` is the state machine's SEND_STOP: it also decides whether a stop goes
+out at all (``mode: observe`` and a fault's ``report`` reaction suppress it, counted).
 """
 
 from __future__ import annotations
@@ -17,14 +20,24 @@ from dataclasses import dataclass
 
 import can
 
-from vcs_edge.config import ProtocolConfig
+from vcs_edge.config import ProtocolConfig, Reaction, SupervisionConfig
 from vcs_edge.daemon.bus_health import BusHealth
 from vcs_edge.daemon.supervisor import RateLimitedLog
+from vcs_edge.detector import Decision
 from vcs_edge.frames import Protocol, StopFrame, StopReason
 
 log = logging.getLogger("vcs_edge.daemon")
 
 STOP_RETRY_S = 0.01  # a pending stop frame's first copy is tried again this often
+
+
+def joint_mask(decision: Decision) -> int:
+    """The stop frame's ``JointMask``: bit j for 0-based joint j tripped."""
+    mask = 0
+    for j, tripped in enumerate(decision.collision):
+        if tripped:
+            mask |= 1 << j
+    return mask
 
 
 @dataclass(slots=True)
@@ -43,12 +56,22 @@ class StopSender:
         self,
         protocol: Protocol,
         config: ProtocolConfig,
+        supervision: SupervisionConfig,
         bus: BusHealth,
         counts: Counter[str],
         ratelog: RateLimitedLog,
         wake: Callable[[float], None],
+        *,
+        observe: bool,
     ) -> None:
         self._encode = protocol.encode_stop
+        self._observe = observe
+        self._reactions = {
+            StopReason.FAULT_INPUT_LOSS: supervision.input_loss_reaction,
+            StopReason.FAULT_BUS: supervision.bus_fault_reaction,
+            StopReason.FAULT_FOREIGN_TX: supervision.foreign_tx_reaction,
+            StopReason.FAULT_INTERNAL: supervision.internal_fault_reaction,
+        }
         self._repeats = config.stop_repeats
         self._interval_s = config.stop_interval_s
         self._bus = bus
@@ -60,6 +83,37 @@ class StopSender:
         self._latest: StopBurst | None = None  # the latest stop sent or attempted
         self.pending: StopBurst | None = None  # not (completely) sent yet: retried
         self._retry_at = 0.0
+        self.last_reason: StopReason | None = None  # the latest stop's, until a RESET clears it
+        self.last_sent = False  # whether the latest SEND_STOP reached a bus
+
+    def stop(self, mask: int, reason: StopReason, now: float) -> None:
+        """SEND_STOP: a stop event, unless ``mode: observe`` or the fault's reaction is
+        ``report`` (counted as suppressed)."""
+        self.last_reason = reason
+        suppressed = self._observe or self._reactions.get(reason, Reaction.STOP) is Reaction.REPORT
+        if suppressed:
+            self.last_sent = False
+            self._counts["stops_suppressed"] += 1
+            log.warning(
+                "would stop (%s, joints mask 0x%X): not sent (%s)",
+                reason.name,
+                mask,
+                "observe mode" if self._observe else "reaction: report",
+            )
+            return
+        self.last_sent = self.send(mask, reason, now)
+
+    def clear(self) -> None:
+        """CLEAR_STOP (a RESET): no stop reason; a pending stop is dropped, and reported."""
+        self.last_reason = None
+        pending = self.pending
+        self.pending = None
+        if pending is not None:
+            self._counts["stops_dropped"] += 1
+            log.warning(
+                "RESET: the pending stop (%s) is dropped; it never reached a bus",
+                pending.reason.name,
+            )
 
     def send(self, mask: int, reason: StopReason, now: float) -> bool:
         """A new stop event; whether its first copy reached the bus."""
@@ -119,12 +173,6 @@ class StopSender:
         self._retry_at = now
         if self.pending is not None:
             self._wake(now)
-
-    def drop_pending(self) -> StopBurst | None:
-        """A RESET: the pending stop, if any, is dropped (returned, to be reported)."""
-        pending = self.pending
-        self.pending = None
-        return pending
 
     def _retry(self, now: float) -> None:
         event = self.pending
