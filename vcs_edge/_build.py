@@ -28,6 +28,7 @@ COMPILED = (
     "vcs_edge.daemon.heartbeat",
     "vcs_edge.daemon.input_watch",
     "vcs_edge.daemon.loop",
+    "vcs_edge.daemon.machine",
     "vcs_edge.daemon.mute",
     "vcs_edge.daemon.profiles",
     "vcs_edge.daemon.reset_guard",
@@ -49,9 +50,9 @@ COMPILED = (
 )
 """The modules compiled with mypyc: the per-sample kernel and the blocks it calls, the
 per-frame path (decode with its E2E check, pairing, time base, pipeline), the daemon's receive
-loop with its dispatcher and the parts it calls per frame or per timer (bus health, input
-watch, stop sender, heartbeat, profiles, mute, reset guard, event ring: a saturated bus costs a
-quarter less CPU),
+loop with its dispatcher, state machine and the parts it calls per frame or per timer (bus
+health, input watch, stop sender, heartbeat, profiles, mute, reset guard, event ring: a
+saturated bus costs a quarter less CPU),
 and the candump line parser and feeder of CAN-log replay. The test
 tests/unit/detector/test_compiled_build.py compares both builds decision by decision, the
 per-frame path included; the HIL suite runs the compiled build on SocketCAN.

@@ -1,7 +1,7 @@
 """The daemon's parts at their own interfaces, with real collaborators (configs/ns12.yaml, its
 protocol, a real detector, pipeline and state store): the heartbeat, the profiles, the input
-watch, the mute, and the state machine's table. The stop sender and bus health have their own
-files (test_stop_sender.py, test_bus_health.py)."""
+watch, the mute, the state machine's table and its actions (machine.py). The stop sender and
+bus health have their own files (test_stop_sender.py, test_bus_health.py)."""
 
 from __future__ import annotations
 
@@ -15,17 +15,18 @@ from pathlib import Path
 import can
 import pytest
 
-from vcs_edge.config import RobotConfig, load_config
+from vcs_edge.config import Mode, RobotConfig, load_config
+from vcs_edge.daemon import Daemon
 from vcs_edge.daemon.bus_health import BusHealth
 from vcs_edge.daemon.events import IoWorker
 from vcs_edge.daemon.heartbeat import Heartbeat
 from vcs_edge.daemon.input_watch import SUSPECT_WINDOW_S, InputWatch
 from vcs_edge.daemon.mute import Mute, MuteBudget
 from vcs_edge.daemon.profiles import Profiles
-from vcs_edge.daemon.states import Input, rule, transition
+from vcs_edge.daemon.states import Action, Input, rule, transition
 from vcs_edge.daemon.supervisor import RateLimitedLog
 from vcs_edge.detector import Detector, DetectorState, SensitivityState
-from vcs_edge.frames import DaemonState, Status, StatusCounters
+from vcs_edge.frames import DaemonState, Status, StatusCounters, StopReason
 from vcs_edge.pipeline import Pipeline
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -315,6 +316,18 @@ class WatchRig:
         return self.watch.check(now, sample=step is not None)
 
 
+def test_input_watch_silence_is_a_fault_only_after_the_input_timeout() -> None:
+    timeout = 0.05  # WatchRig's input_timeout_s
+    watch = WatchRig().watch
+    watch.heard_at = T0
+    assert watch.silence(T0 + timeout) is None
+    assert watch.silence_deadline() > T0 + timeout  # the poll that finds it is not early
+    detail = watch.silence(watch.silence_deadline())
+    assert detail is not None and detail.startswith("no complete sample for 0.050")
+    watch.heard_at = T0 + 1.0  # a counted sample: the timeout starts again
+    assert watch.silence(T0 + 1.0 + timeout) is None
+
+
 def test_input_watch_conflicting_frames_make_a_foreign_tx_fault_at_the_limit() -> None:
     limit = CONFIG.supervision.foreign_tx_fault
     assert limit >= 2
@@ -414,13 +427,73 @@ def test_transition_is_rule_for_every_state_input_and_mode(
         assert transition(state, event, observe=observe) == rule(state, event, observe=observe)
 
 
+def _daemon_in(tmp_path: Path, observe: bool) -> tuple[Daemon, list[can.Message]]:
+    config = dataclasses.replace(
+        CONFIG,
+        robot=dataclasses.replace(CONFIG.robot, mode=Mode.OBSERVE if observe else Mode.PROTECT),
+        state=dataclasses.replace(CONFIG.state, dir=tmp_path / "state"),
+        events=dataclasses.replace(CONFIG.events, dir=tmp_path / "events"),
+    )
+    sent: list[can.Message] = []
+    daemon = Daemon(config, sent.append, persist=False)
+    daemon.bus.opened(T0)
+    return daemon, sent
+
+
+def _events(daemon: Daemon) -> int:
+    return sum(n for kind, n in daemon.counts.items() if kind.startswith("event_"))
+
+
+_REASON = {Input.TRIP: StopReason.COLLISION, Input.FAULT: StopReason.FAULT_INTERNAL}
+
+
+@pytest.mark.parametrize("observe", [False, True])
+@pytest.mark.parametrize("state", list(DaemonState), ids=lambda s: s.name)
+def test_machine_carries_out_every_action_of_every_transition(
+    tmp_path: Path, state: DaemonState, observe: bool
+) -> None:
+    """Each (state, input): the machine ends in the table's state and does what each of the
+    table's actions says, on the real parts, and nothing the table does not say."""
+    for i, event in enumerate(Input):
+        daemon, sent = _daemon_in(tmp_path / f"{i}", observe)
+        machine = daemon.machine
+        machine.state = state
+        machine.armed = True
+        if state is DaemonState.MUTED:
+            daemon.mute.start(T0 - 1.0)
+        machine.last_step = None
+        daemon.stops.last_reason = StopReason.FAULT_BUS
+        events_before = _events(daemon)
+        tr = transition(state, event, observe=observe)
+        got = machine.apply(event, T0, reason=_REASON.get(event), argument=2)
+        assert got == tr and machine.state is tr.state, (state, event)
+        stop_id = daemon.protocol.stop.frame_id
+        stops = [m for m in sent if m.arbitration_id == stop_id]
+        expect_stop = Action.SEND_STOP in tr.actions and not observe
+        assert len(stops) == (1 if expect_stop else 0), (state, event)
+        if Action.SEND_STOP in tr.actions:
+            assert daemon.stops.last_reason is _REASON[event]
+        elif Action.CLEAR_STOP in tr.actions:
+            assert daemon.stops.last_reason is None
+        else:
+            assert daemon.stops.last_reason is StopReason.FAULT_BUS
+        muted = daemon.mute.until is not None
+        if Action.START_MUTE in tr.actions:
+            assert muted
+        elif Action.END_MUTE in tr.actions:
+            assert not muted
+        else:
+            assert muted is (state is DaemonState.MUTED)
+        assert (daemon.profiles.active == 2) is (Action.APPLY_PROFILE in tr.actions)
+        assert _events(daemon) - events_before == (1 if Action.RECORD in tr.actions else 0)
+        daemon.worker.close()
+
+
 # --- no thread unasked -----------------------------------------------------------------------
 
 
 def test_a_daemon_starts_no_thread_until_it_has_a_file_to_write(tmp_path: Path) -> None:
     import threading
-
-    from vcs_edge.daemon import Daemon
 
     config = dataclasses.replace(
         CONFIG,

@@ -247,7 +247,7 @@ class DaemonLoop:
             try:
                 msg = bus.recv(timeout)
             except (can.CanError, OSError) as exc:
-                daemon.bus_fault(clock(), f"receive failed: {exc}")
+                daemon.machine.bus_fault(clock(), f"receive failed: {exc}")
                 self._reconnect()
                 continue
             now = clock()
@@ -259,7 +259,7 @@ class DaemonLoop:
             except Exception as exc:  # a bug must not end the monitor: FAULT, count, go on
                 self._consecutive_errors += 1
                 try:
-                    daemon.internal_error(now, exc)
+                    daemon.machine.internal_error(now, exc)
                 except Exception:
                     log.exception("error while handling an internal error")
             self.iterations += 1

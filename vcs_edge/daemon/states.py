@@ -1,9 +1,10 @@
 """The daemon state machine: every transition in one pure function, :func:`transition`.
 
 States are the status frame's :class:`~vcs_edge.frames.DaemonState`. The daemon turns inputs
-(samples, trips, faults, commands, the mute timer) into an :class:`Input`, calls
-:func:`transition` and carries out the returned :class:`Action` set. Whether a ``SEND_STOP``
-really reaches the bus (``mode: observe``, fault reaction ``report``) is decided by the daemon;
+(samples, trips, faults, commands, the mute timer) into an :class:`Input`; its
+:class:`~.machine.Machine` calls :func:`transition` and carries out the returned
+:class:`Action` set. Whether a ``SEND_STOP`` really reaches the bus (``mode: observe``, fault
+reaction ``report``) is decided by the stop sender;
 the state machine is the same in both modes, except that in ``observe`` a trip does not latch
 (so that every would-be stop is recorded).
 
