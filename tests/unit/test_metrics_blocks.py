@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from prometheus_client.exposition import generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
+from tests.markdown import assert_well_formed, cells
 from tests.unit.test_config import error, write
 from vcs_edge.cli import main
 from vcs_edge.config import load_config, parse_host_port
@@ -147,3 +148,13 @@ def test_the_metric_table_of_docs_daemon_md_is_the_catalogue():
         "docs/daemon.md's metric table differs from vcs_edge/metrics/catalogue.py: paste "
         "python -c 'from vcs_edge.metrics.catalogue import markdown_table as t; print(t())'"
     )
+    assert_well_formed(mc.markdown_table())
+
+
+def test_a_pipe_in_a_metric_help_stays_in_its_cell(monkeypatch):
+    assert any("|" in m.help for m in mc.CATALOGUE)  # |R|: what the escaping is for
+    odd = mc.Metric("vcs_edge_odd", mc.Kind.GAUGE, "a | b, `c|d`")
+    monkeypatch.setattr(mc, "CATALOGUE", (odd,))
+    table = mc.markdown_table()
+    assert_well_formed(table)
+    assert cells(table.splitlines()[-1])[3] == "a \\| b, `c\\|d`"

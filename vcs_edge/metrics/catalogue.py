@@ -154,5 +154,11 @@ def markdown_table() -> str:
     for m in CATALOGUE:
         name = m.series + ("_bucket/_sum/_count" if m.kind is Kind.HISTOGRAM else "")
         labels = ", ".join(("robot", *m.labels))
-        rows.append(f"| `{name}` | {m.kind.value} | {labels} | {m.help} |")
+        cells = (f"`{name}`", m.kind.value, labels, m.help)
+        rows.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     return "\n".join(rows)
+
+
+def _cell(text: str) -> str:
+    """``text`` in a table cell: a ``|`` in it (``|R|``) would end the cell."""
+    return text.replace("|", "\\|")
