@@ -6,24 +6,60 @@ tests/unit/test_docs_config.py fails when the page and the declarations differ.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import sys
+import typing
+from collections.abc import Mapping
 from enum import Enum
 from pathlib import Path
 
-from vcs_edge.config.schema import SECTIONS, section_specs
-from vcs_edge.values import Spec
+from vcs_edge.config.schema import (
+    SECTIONS,
+    JointSignals,
+    SignalsDefault,
+    SignalsExplicit,
+    TopLevel,
+    ref_specs,
+    section_specs,
+)
+from vcs_edge.values import Spec, specs
 
 HEADER = "| key | type | default | meaning |\n| --- | --- | --- | --- |\n"
+_TABLE = re.compile(r"^\| key \|[^\n]*\n(?:\|[^\n]*\n)+", re.M)
 
 
-def table(section: str) -> str:
-    """The markdown table of one section's keys."""
+def page_tables() -> dict[str, tuple[tuple[Spec, ...], ...]]:
+    """The key tables of the page, in order, by the ``## `` heading they stand under."""
+    tables: dict[str, tuple[tuple[Spec, ...], ...]] = {"Top level": (specs(TopLevel),)}
+    tables.update({f"`{name}`": (section_specs(name),) for name in SECTIONS})
+    tables["`signals`"] = (specs(SignalsDefault), _explicit_keys(), ref_specs(scale=True))
+    return tables
+
+
+def _explicit_keys() -> tuple[Spec, ...]:
+    """An explicit mapping's keys, a joint's two keys under ``joints`` by their list path."""
+    joints, *rest = specs(SignalsExplicit)
+    per_joint = tuple(
+        dataclasses.replace(s, rule=dataclasses.replace(s.rule, yaml=f"{joints.yaml}[i].{s.yaml}"))
+        for s in specs(JointSignals)
+    )
+    return (joints, *per_joint, *rest)
+
+
+def table(keys: tuple[Spec, ...]) -> str:
+    """The markdown table of ``keys``."""
     rows = (
-        f"| `{s.yaml}` | {_type(s)} | {_default(s)} | {s.rule.doc} |\n"
-        for s in section_specs(section)
+        "| " + " | ".join(_cell(c) for c in (f"`{s.yaml}`", _type(s), _default(s), s.rule.doc))
+        + " |\n"
+        for s in keys
     )
     return HEADER + "".join(rows)
+
+
+def _cell(text: str) -> str:
+    """``text`` in a table cell: a ``|`` in it (also in a code span) would end the cell."""
+    return text.replace("|", "\\|")
 
 
 def _type(s: Spec) -> str:
@@ -31,9 +67,13 @@ def _type(s: Spec) -> str:
     if r.doc_type:
         return r.doc_type
     if isinstance(s.kind, type) and issubclass(s.kind, Enum):
-        return " \\| ".join(f"`{m.value}`" for m in s.kind)
+        return " | ".join(f"`{m.value}`" for m in s.kind)
     if s.kind is bool:
         return "bool"
+    if s.kind is Path:
+        return "path"
+    if typing.get_origin(s.kind) is Mapping:
+        return "mapping"
     if s.kind is int:
         lo = r.ge if r.ge is not None else None
         if lo is not None and r.le is not None:
@@ -49,7 +89,7 @@ def _type(s: Spec) -> str:
             return f"{unit} > {r.gt:g}"
         if r.ge is not None:
             return f"{unit} ≥ {r.ge:g}"
-        return unit
+        return f"{unit} ≠ 0" if r.nonzero else unit
     return "string"
 
 
@@ -69,20 +109,29 @@ def _default(s: Spec) -> str:
         return f"`{v}`"
     if isinstance(v, float):
         return f"{v:g}"
+    if isinstance(v, Mapping) and not v:
+        return "`{}`"
     return str(v)
 
 
 def update(text: str) -> str:
-    """``text`` (the page) with the first table under each ``## `section``` heading redrawn."""
-    for section in SECTIONS:
-        pattern = re.compile(
-            rf"(^## `{section}`[^\n]*\n(?:(?!\| key)[^\n]*\n)*?)\| key \|[^\n]*\n(?:\|[^\n]*\n)+",
-            re.M,
-        )
-        m = pattern.search(text)
+    """``text`` (the page) with the key tables under each heading of :func:`page_tables`
+    redrawn (a heading with more or fewer tables than declared is an error)."""
+    for heading, tables in page_tables().items():
+        m = re.search(rf"^## {re.escape(heading)}[^\n]*\n", text, re.M)
         if m is None:
-            raise ValueError(f"no table under a '## `{section}`' heading")
-        text = text[: m.end(1)] + table(section) + text[m.end() :]
+            raise ValueError(f"no '## {heading}' heading")
+        end = text.find("\n## ", m.end())
+        end = len(text) if end < 0 else end + 1
+        body = text[m.end() : end]
+        found = list(_TABLE.finditer(body))
+        if len(found) != len(tables):
+            raise ValueError(
+                f"expected {len(tables)} key table(s) under '## {heading}', found {len(found)}"
+            )
+        for match, keys in reversed(list(zip(found, tables, strict=True))):
+            body = body[: match.start()] + table(keys) + body[match.end() :]
+        text = text[: m.end()] + body + text[end:]
     return text
 
 

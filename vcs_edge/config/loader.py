@@ -19,12 +19,15 @@ from vcs_edge.config.schema import (
     SECTIONS,
     BusConfig,
     EventsConfig,
+    JointSignals,
     MetricsConfig,
     ProtocolConfig,
     RobotConfig,
     RobotSection,
     StateConfig,
     SupervisionConfig,
+    TopLevel,
+    ref_specs,
     section_specs,
 )
 from vcs_edge.config.signals import check_against_dbc, read_signals
@@ -39,22 +42,9 @@ from vcs_edge.frames import (
     SignalRef,
     load_database,
 )
-from vcs_edge.values import kind_of
+from vcs_edge.values import kind_of, spec_map, specs
 
-TOP = (
-    "format",
-    "robot",
-    "bus",
-    "dbc",
-    "signals",
-    "pairing",
-    "protocol",
-    "detector",
-    "supervision",
-    "state",
-    "events",
-    "metrics",
-)
+TOP_LEVEL = spec_map(TopLevel)
 
 
 def load_config(path: str | Path) -> RobotConfig:
@@ -74,15 +64,15 @@ def load_config(path: str | Path) -> RobotConfig:
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read config file: {exc}", path=file) from None
     data, marks = compose(text, file)
-    top = Section(data, "", file, marks, known=list(TOP))
+    top = Section(data, "", file, marks).declare(tuple(TOP_LEVEL.values()))
     base = path.resolve().parent
 
-    fmt = top.raw("format", CONFIG_FORMAT)
+    fmt = top.raw("format", TOP_LEVEL["format"].default)
     if fmt != CONFIG_FORMAT or isinstance(fmt, bool):
         raise top.error(f"expected format {CONFIG_FORMAT}, got {fmt!r}", "format")
 
-    robot = _robot(top.section("robot", required=True))
-    bus = _bus(top.section("bus", required=True))
+    robot = _robot(_section(top, "robot"))
+    bus = _bus(_section(top, "bus"))
     dbc_rel = top.string("dbc")
     dbc_path = (base / dbc_rel).resolve()
     try:
@@ -91,15 +81,15 @@ def load_config(path: str | Path) -> RobotConfig:
         detail = f"{exc.path}:{exc.line}: " if exc.line else ""
         raise top.error(f"{detail}{exc.message}", "dbc") from None
 
-    signals = top.section("signals")
+    signals = _section(top, "signals")
     spec = read_signals(signals, robot.n_joints)
-    pairing = PairingConfig(**_read(top.section("pairing"), "pairing"))
-    protocol = _protocol(top.section("protocol"), base)
-    detector = _detector(top.section("detector"), robot.n_joints)
-    supervision = _supervision(top.section("supervision"))
-    state = _state(top.section("state"), base, robot.name)
-    events = _events(top.section("events"), base, state.dir)
-    metrics = _metrics(top.section("metrics"))
+    pairing = PairingConfig(**_read(_section(top, "pairing"), "pairing"))
+    protocol = _protocol(_section(top, "protocol"), base)
+    detector = _detector(_section(top, "detector"), robot.n_joints)
+    supervision = _supervision(_section(top, "supervision"))
+    state = _state(_section(top, "state"), base, robot.name)
+    events = _events(_section(top, "events"), base, state.dir)
+    metrics = _metrics(_section(top, "metrics"))
     top.done()
 
     check_against_dbc(db, spec, signals, pairing, protocol, top)
@@ -126,6 +116,11 @@ def load_config(path: str | Path) -> RobotConfig:
         metrics=metrics,
         database=db,
     )
+
+
+def _section(top: Section, key: str) -> Section:
+    """The mapping of top-level key ``key``; a missing one is an error if it is required."""
+    return top.section(key, required=TOP_LEVEL[key].required)
 
 
 def _read(s: Section, name: str, **given: Any) -> dict[str, Any]:
@@ -329,14 +324,13 @@ def iter_keys(config: RobotConfig) -> Iterator[tuple[str, Any]]:
 
 def _signal_keys(spec: CodecSpec) -> Iterator[tuple[str, Any]]:
     def ref(path: str, r: SignalRef, scale: bool = False) -> Iterator[tuple[str, Any]]:
-        yield f"{path}.message", r.message
-        yield f"{path}.signal", r.signal
-        if scale:
-            yield f"{path}.scale", r.scale
+        for key in ref_specs(scale=scale):
+            yield f"{path}.{key.yaml}", getattr(r, key.name)
 
-    for i, (m, f) in enumerate(zip(spec.measured, spec.feedforward, strict=True)):
-        yield from ref(f"signals.joints[{i}].measured", m, scale=True)
-        yield from ref(f"signals.joints[{i}].feedforward", f, scale=True)
+    joint_keys = specs(JointSignals)
+    for i, currents in enumerate(zip(spec.measured, spec.feedforward, strict=True)):
+        for key, r in zip(joint_keys, currents, strict=True):
+            yield from ref(f"signals.joints[{i}].{key.yaml}", r, scale=True)
     for i, c in enumerate(spec.cycle_counters):
         yield from ref(f"signals.cycle_counters[{i}]", c)
     for name in ("armed", "cycle_start"):

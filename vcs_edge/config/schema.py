@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -54,6 +55,44 @@ class JournalMode(Enum):
     AUTO = "auto"  # when the daemon's output goes to the journal ($JOURNAL_STREAM: a unit)
     ON = "on"
     OFF = "off"
+
+
+class Layout(Enum):
+    """``signals.layout``: the default layout of configs/vcs_edge.dbc, or one given signal by
+    signal."""
+
+    DEFAULT = "default"
+    EXPLICIT = "explicit"
+
+
+@dataclass(frozen=True, slots=True)
+class TopLevel:
+    """The top-level keys of a robot YAML. Declarations only: the loader reads each section
+    into its own class (:data:`SECTIONS`, :class:`SignalsDefault` and
+    :class:`SignalsExplicit`, ``DetectorParams``) and the whole into a :class:`RobotConfig`."""
+
+    format: int = checked_field(
+        doc="config format version; only 1 exists", missing=CONFIG_FORMAT
+    )
+    robot: Mapping[str, Any] = checked_field(doc="the robot: name, joints, mode")
+    bus: Mapping[str, Any] = checked_field(doc="the CAN bus, as python-can opens it")
+    dbc: Path = checked_field(doc="the DBC with every frame layout (relative to the YAML)")
+    signals: Mapping[str, Any] = checked_field(
+        factory=dict, doc="the DBC signals read: each joint's two currents, counters, armed"
+    )
+    pairing: Mapping[str, Any] = checked_field(
+        factory=dict, doc="how the frames of one control cycle make one sample"
+    )
+    protocol: Mapping[str, Any] = checked_field(
+        factory=dict, doc="the stop, status, counter and command frames"
+    )
+    detector: Mapping[str, Any] = checked_field(factory=dict, doc="the detector's parameters")
+    supervision: Mapping[str, Any] = checked_field(
+        factory=dict, doc="faults and their reactions, mute, reconnect"
+    )
+    state: Mapping[str, Any] = checked_field(factory=dict, doc="where learned state is kept")
+    events: Mapping[str, Any] = checked_field(factory=dict, doc="event files")
+    metrics: Mapping[str, Any] = checked_field(factory=dict, doc="the Prometheus endpoint")
 
 
 @dataclass(frozen=True, slots=True)
@@ -373,6 +412,87 @@ class MetricsConfig:
     scrape: a scrape reads the last published values)."""
 
 
+# The `signals` keys are declared per layout (the reader refuses a key of the other layout).
+# A signal reference {message, signal, scale} is declared once, as SignalRef's fields
+# (REF_RULES), and each key that takes one says so in its type: spelling out every nested path
+# (joints[i].measured.message, ..., armed.signal) would repeat those three keys five times and
+# say nothing more. Declarations only: the reader (signals.py) builds a CodecSpec.
+
+
+@dataclass(frozen=True, slots=True)
+class SignalsDefault:
+    """``signals`` with the default layout: the frames of configs/vcs_edge.dbc."""
+
+    layout: Layout = checked_field(
+        Layout.DEFAULT,
+        "the default layout, or an explicit mapping (the keys below)",
+        doc_default="`default` (`explicit` if `joints` is given)",
+    )
+    signs: tuple[int, ...] | None = checked_field(
+        None,
+        "flips a joint whose drive counts the other way round (default layout only)",
+        doc_type="list of ±1, one per joint",
+        doc_default="all +1",
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class JointSignals:
+    """``signals.joints[i]``: the two currents of joint i."""
+
+    measured: SignalRef = checked_field(
+        doc="the measured current I", doc_type="`{message, signal, scale}`"
+    )
+    feedforward: SignalRef = checked_field(
+        doc="the feedforward (model) current I_DM", doc_type="`{message, signal, scale}`"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class SignalsExplicit:
+    """``signals`` with ``layout: explicit``: every signal named."""
+
+    joints: tuple[JointSignals, ...] = checked_field(
+        doc="per joint: its `measured` and `feedforward` signal",
+        doc_type="list, `robot.joints` entries",
+    )
+    cycle_counters: tuple[SignalRef, ...] = checked_field(
+        (),
+        "one counter signal per message of the cycle (all of one width); empty = pair by time "
+        "window",
+        doc_type="list of `{message, signal}`",
+        doc_default="`[]`",
+    )
+    armed: SignalRef | None = checked_field(
+        None,
+        "the controller's drives-on signal; without it every sample is armed",
+        doc_type="`{message, signal}`",
+    )
+    cycle_start: SignalRef | None = checked_field(
+        None,
+        "first control cycle of a work cycle (counts learning cycles)",
+        doc_type="`{message, signal}`",
+    )
+
+
+REF_RULES: dict[str, Rule] = {
+    "message": Rule(doc="a DBC message"),
+    "signal": Rule(doc="a signal of that message"),
+    "scale": Rule(
+        nonzero=True,
+        doc="a joint's currents only: DBC physical value × scale = amperes; negative flips the "
+        "sign; ‰ values: `rated_current_A / 1000`",
+    ),
+}
+"""The keys of a signal reference: the fields of :class:`~vcs_edge.frames.SignalRef`."""
+
+
+def ref_specs(*, scale: bool) -> tuple[Spec, ...]:
+    """The keys of a signal reference; ``scale`` only where the value is a current."""
+    keys = specs(SignalRef, tuple(REF_RULES.items()))
+    return keys if scale else tuple(s for s in keys if s.name != "scale")
+
+
 _PROTOCOL_ORDER = ("stop", "status", "counters", "command", "profiles")
 
 
@@ -398,8 +518,8 @@ SECTIONS: dict[str, type] = {
     "events": EventsConfig,
     "metrics": MetricsConfig,
 }
-"""The sections whose keys are declared here (``signals`` and ``detector`` are read by their
-own rules: a DBC mapping, and :class:`~vcs_edge.detector.DetectorParams`)."""
+"""The sections read into one class each, key by key (``signals``, declared above, is read
+by signals.py into a CodecSpec; ``detector`` by :class:`~vcs_edge.detector.DetectorParams`)."""
 
 
 @dataclass(frozen=True, slots=True)

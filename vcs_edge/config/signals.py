@@ -9,31 +9,38 @@ import re
 from cantools.database.can import Database
 
 from vcs_edge.config.reader import Section
-from vcs_edge.config.schema import ProtocolConfig
+from vcs_edge.config.schema import (
+    JointSignals,
+    Layout,
+    ProtocolConfig,
+    SignalsDefault,
+    SignalsExplicit,
+    ref_specs,
+)
 from vcs_edge.errors import ConfigError
 from vcs_edge.frames import Codec, CodecSpec, PairingConfig, Protocol, SignalRef, default_spec
 from vcs_edge.frames.secoc import MAC_SIGNAL
 from vcs_edge.frames.spec import DEFAULT_MAX_JOINTS
-from vcs_edge.values import Rule, kind_of, spec_map
-
-_REF_RULES = {"scale": Rule(nonzero=True)}
+from vcs_edge.values import kind_of, spec_map, specs
 
 
 def _ref(s: Section, *, scale: bool) -> SignalRef:
-    specs = spec_map(SignalRef, _REF_RULES)
-    if not scale:
-        del specs["scale"]
-    s.declare(tuple(specs.values()))
-    ref = SignalRef(**{name: s.value(spec) for name, spec in specs.items()})
+    keys = ref_specs(scale=scale)
+    s.declare(keys)
+    ref = SignalRef(**{spec.name: s.value(spec) for spec in keys})
     s.done()
     return ref
 
 
 def read_signals(s: Section, n_joints: int) -> CodecSpec:
-    s.known = ["layout", "signs", "joints", "cycle_counters", "armed", "cycle_start"]
-    layout = s.string("layout", "default" if not s.has("joints") else "explicit")
-    if layout == "default":
-        for key in ("joints", "cycle_counters", "armed", "cycle_start"):
+    """The ``signals`` mapping, read against its declarations (schema.py: the keys of each
+    layout, of a joint and of a signal reference)."""
+    default_keys, explicit_keys = spec_map(SignalsDefault), spec_map(SignalsExplicit)
+    s.declare((*default_keys.values(), *explicit_keys.values()))
+    implied = Layout.EXPLICIT if s.has("joints") else Layout.DEFAULT
+    layout = s.string("layout", implied.value)
+    if layout == Layout.DEFAULT.value:
+        for key in explicit_keys:
             if s.has(key):
                 raise s.error(
                     "not used with layout: default (use layout: explicit)", key, at_key=True
@@ -42,7 +49,7 @@ def read_signals(s: Section, n_joints: int) -> CodecSpec:
             raise s.error(
                 f"the default layout carries at most {DEFAULT_MAX_JOINTS} joints", "layout"
             )
-        signs = s.raw("signs", None)
+        signs = s.raw("signs", default_keys["signs"].default)
         if signs is not None and (
             not isinstance(signs, list)
             or len(signs) != n_joints
@@ -51,8 +58,9 @@ def read_signals(s: Section, n_joints: int) -> CodecSpec:
             raise s.error(f"expected a list of {n_joints} values, each 1 or -1", "signs")
         s.done()
         return default_spec(n_joints, signs=tuple(signs) if signs else None)
-    if layout != "explicit":
-        raise s.error(f"expected default or explicit, got {layout!r}", "layout")
+    if layout != Layout.EXPLICIT.value:
+        choices = " or ".join(m.value for m in Layout)
+        raise s.error(f"expected {choices}, got {layout!r}", "layout")
     if s.has("signs"):
         raise s.error(
             "not used with layout: explicit (give each joint's scale)", "signs", at_key=True
@@ -62,23 +70,30 @@ def read_signals(s: Section, n_joints: int) -> CodecSpec:
         raise s.error(f"expected a list of {n_joints} joints, got {kind_of(joints)}", "joints")
     if len(joints) != n_joints:
         raise s.error(f"expected {n_joints} joints (robot.joints), got {len(joints)}", "joints")
-    measured, feedforward = [], []
+    joint_keys = specs(JointSignals)
+    currents: dict[str, list[SignalRef]] = {spec.name: [] for spec in joint_keys}
     for i, item in enumerate(joints):
-        js = Section(item, s.sub_path(f"joints[{i}]"), s.file, s.marks, ["measured", "feedforward"])
-        measured.append(_ref(js.section("measured", required=True), scale=True))
-        feedforward.append(_ref(js.section("feedforward", required=True), scale=True))
+        js = Section(item, s.sub_path(f"joints[{i}]"), s.file, s.marks).declare(joint_keys)
+        for spec in joint_keys:
+            currents[spec.name].append(
+                _ref(js.section(spec.yaml, required=spec.required), scale=True)
+            )
         js.done()
-    counters_raw = s.raw("cycle_counters", None) or []
-    if not isinstance(counters_raw, list):
+    counters_raw = s.raw("cycle_counters", None) or explicit_keys["cycle_counters"].default
+    if not isinstance(counters_raw, (list, tuple)):
         raise s.error(f"expected a list, got {kind_of(counters_raw)}", "cycle_counters")
     counters = tuple(
         _ref(Section(c, s.sub_path(f"cycle_counters[{i}]"), s.file, s.marks), scale=False)
         for i, c in enumerate(counters_raw)
     )
-    armed = _ref(s.section("armed"), scale=False) if s.has("armed") else None
-    cycle_start = _ref(s.section("cycle_start"), scale=False) if s.has("cycle_start") else None
+    armed, cycle_start = (
+        _ref(s.section(key), scale=False) if s.has(key) else explicit_keys[key].default
+        for key in ("armed", "cycle_start")
+    )
     s.done()
-    return CodecSpec(tuple(measured), tuple(feedforward), counters, armed, cycle_start)
+    return CodecSpec(
+        tuple(currents["measured"]), tuple(currents["feedforward"]), counters, armed, cycle_start
+    )
 
 
 def check_against_dbc(
