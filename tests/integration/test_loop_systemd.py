@@ -183,3 +183,18 @@ def test_command_client_reads_counter_from_status(loop_rig):
     assert again.status is not None and again.status.state is DaemonState.MUTED
     done = send_command(plc, protocol, CommandCode.UNMUTE, timeout=10)
     assert done.result is CommandResult.ACCEPTED
+
+
+def test_the_daemon_starts_without_numpy_unless_it_serves_metrics() -> None:
+    """numpy is a third of the daemon's import time (the CPU a restart spends before the bus is
+    open): only the metrics endpoint's histograms and the event writer need it, and they import
+    it when they first run."""
+    code = (
+        "import sys, vcs_edge.cli.run, vcs_edge.daemon.loop, vcs_edge.daemon.lockstep\n"
+        "print('numpy' in sys.modules)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"

@@ -19,7 +19,6 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-import numpy as np
 from prometheus_client.core import (
     CounterMetricFamily,
     GaugeMetricFamily,
@@ -67,6 +66,8 @@ class LatencyHistogram:
             self.flush()
 
     def flush(self) -> None:
+        import numpy as np  # here: a daemon without the endpoint starts without numpy
+
         pending, self.pending = self.pending, []
         if not pending:
             return
