@@ -124,6 +124,13 @@ def virtual_config(tmp: Path, channel: str) -> RobotConfig:
     )
 
 
+def virtual_bus(channel: str, **kwargs: Any) -> Any:
+    """A node on python-can's virtual bus ``channel`` (no ``~/can.conf`` read)."""
+    import can
+
+    return can.Bus(interface="virtual", channel=channel, ignore_config=True, **kwargs)
+
+
 def samples_with_request(
     sim: Any, n_samples: int, request_cycle: int
 ) -> Iterator[tuple[Any, bool]]:

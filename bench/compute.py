@@ -59,7 +59,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench.common import git_commit, percentile
+from bench.common import git_commit, percentile, virtual_bus, write_json
 from bench.detector_step import quiet_cli, step_rows, time_floor, time_step, write_csv
 from vcs_edge import _build
 
@@ -261,8 +261,9 @@ class Report:
     figures: list[Figure] = field(default_factory=list)
     details: dict[str, Any] = field(default_factory=dict)
 
-    def add(self, fig: Figure) -> None:
-        self.figures.append(fig.finish())
+    def add(self, *args: Any, **kwargs: Any) -> None:
+        """A figure (``Figure``'s arguments), finished."""
+        self.figures.append(Figure(*args, **kwargs).finish())
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -338,12 +339,10 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
             pure = _pure_step_us(nj, duration_s, repeats)
             report.details[f"detector_{nj}j_pure_python"] = {"step_us": pure}
             report.add(
-                Figure(
-                    f"detector_step_{nj}j_pure_us",
-                    f"detector step, {nj} joints, pure-Python build", "µs", pure, step,
-                    "the compiled build (mypyc), this run",
-                    note="the ratio is the compiled build's speed-up",
-                )
+                f"detector_step_{nj}j_pure_us",
+                f"detector step, {nj} joints, pure-Python build", "µs", pure, step,
+                "the compiled build (mypyc), this run",
+                note="the ratio is the compiled build's speed-up",
             )
         report.details[f"detector_{nj}j"] = {
             "step_us": step,
@@ -353,10 +352,8 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
             "share_of_1khz_budget": step / BUDGET_US,
         }
         report.add(
-            Figure(
-                f"detector_step_{nj}j_us", f"detector step, {nj} joints", "µs", step, floor,
-                "bare loop, same floats", note=f"{step / BUDGET_US:.1%} of the 1 kHz budget",
-            )
+            f"detector_step_{nj}j_us", f"detector step, {nj} joints", "µs", step, floor,
+            "bare loop, same floats", note=f"{step / BUDGET_US:.1%} of the 1 kHz budget",
         )
 
 
@@ -436,18 +433,14 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
             "numpy_wall_s": base,
         }
         report.add(
-            Figure(
-                "replay_csv_x_realtime", "CSV replay (1 kHz × 6 j)", "× real time", x, bx,
-                "numpy.loadtxt alone",
-            )
+            "replay_csv_x_realtime", "CSV replay (1 kHz × 6 j)", "× real time", x, bx,
+            "numpy.loadtxt alone",
         )
         rows = step_rows(6, duration_s)
         floor = statistics.median(time_floor(rows, 6) for _ in range(max(repeats, 3)))
         report.add(
-            Figure(
-                "replay_csv_us_per_sample", "CSV replay, per sample (parse + detect)", "µs",
-                statistics.median(replay) / samples * 1e6, floor, "bare loop, same floats",
-            )
+            "replay_csv_us_per_sample", "CSV replay, per sample (parse + detect)", "µs",
+            statistics.median(replay) / samples * 1e6, floor, "bare loop, same floats",
         )
 
         log_path = Path(tmp) / "run.log"
@@ -478,10 +471,8 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
             "log_reader_wall_s": base,
         }
         report.add(
-            Figure(
-                "replay_candump_x_realtime", "candump replay (1 kHz × 6 j, 4 frames)",
-                "× real time", x, bx, "can.LogReader alone",
-            )
+            "replay_candump_x_realtime", "candump replay (1 kHz × 6 j, 4 frames)",
+            "× real time", x, bx, "can.LogReader alone",
         )
 
 
@@ -509,26 +500,20 @@ def section_latency(report: Report, trials: int, echo_n: int, cpu_s: float) -> N
     }
     for q in ("p50", "p99", "max"):
         report.add(
-            Figure(
-                f"latency_virtual_{q}_us", f"stop latency, virtual bus, {q}", "µs", d[q] * 1e6,
-                e[q] * 1e6, f"python-can echo {q}",
-                note=f"{len(lat)} collisions" if q == "p50" else "",
-            )
+            f"latency_virtual_{q}_us", f"stop latency, virtual bus, {q}", "µs", d[q] * 1e6,
+            e[q] * 1e6, f"python-can echo {q}",
+            note=f"{len(lat)} collisions" if q == "p50" else "",
         )
     for q in ("p50", "p99"):
         report.add(
-            Figure(
-                f"latency_virtual_cpu_{q}_us", f"stop path, loop-thread CPU time, {q}", "µs",
-                c[q] * 1e6, e[q] * 1e6, f"python-can echo {q}, wall",
-                note="wall minus this = waiting (preemption, GIL)" if q == "p99" else "",
-            )
+            f"latency_virtual_cpu_{q}_us", f"stop path, loop-thread CPU time, {q}", "µs",
+            c[q] * 1e6, e[q] * 1e6, f"python-can echo {q}, wall",
+            note="wall minus this = waiting (preemption, GIL)" if q == "p99" else "",
         )
     report.details["cpu_share_1khz"] = {"share": share, "cycles": cycles, "seconds": cpu_s}
     report.add(
-        Figure(
-            "cpu_share_1khz_pct", "CPU, 1 kHz × 6 j (daemon_latency.cpu_breakdown)", "% of a core",
-            share * 100, None, "", note="loop thread, 4,000 frames/s",
-        )
+        "cpu_share_1khz_pct", "CPU, 1 kHz × 6 j (daemon_latency.cpu_breakdown)", "% of a core",
+        share * 100, None, "", note="loop thread, 4,000 frames/s",
     )
 
 
@@ -626,20 +611,17 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
         if mode == "daemon":
             import logging
 
+            from bench.daemon_latency import latency_config
             from vcs_edge.daemon import DaemonLoop
 
             logging.disable(logging.WARNING)  # a lost sample must not cost log I/O
-            config = _worker_config(Path(tmp), channel)
+            # the latency bench's robot: its 1 s input timeout makes a scheduling stall of the
+            # producer no input-loss fault (a real loss shows as dropped frames)
+            config = latency_config(Path(tmp), channel)
             frames = _daemon_frames(TEMPLATE_CYCLES)
 
             def factory(cfg: Any, filters: list[Any]) -> can.BusABC:
-                bus = can.Bus(
-                    interface="virtual",
-                    channel=channel,
-                    ignore_config=True,
-                    can_filters=filters,
-                    rx_queue_size=bound,
-                )
+                bus = virtual_bus(channel, can_filters=filters, rx_queue_size=bound)
                 buses.append(bus)
                 ready.set()
                 return bus
@@ -657,9 +639,7 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
             halt = threading.Event()
 
             def bare() -> None:
-                bus = can.Bus(
-                    interface="virtual", channel=channel, ignore_config=True, rx_queue_size=bound
-                )
+                bus = virtual_bus(channel, rx_queue_size=bound)
                 buses.append(bus)
                 ready.set()
                 while not halt.is_set():
@@ -754,15 +734,6 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _worker_config(tmp: Path, channel: str) -> Any:
-    """The daemon latency bench's robot config (ns12, virtual bus, a 1 s input timeout so that
-    a scheduling stall of the producer is not an input-loss fault; a real loss shows as dropped
-    frames)."""
-    from bench.daemon_latency import latency_config
-
-    return latency_config(tmp, channel)
-
-
 # ------------------------------------------------------------------ sustained input: search
 
 
@@ -847,6 +818,12 @@ def _cpu_per_frame_us(t: dict[str, Any]) -> float:
     return float(t["cpu_s"]) / max(1, int(t["tally"]["frames_received"])) * 1e6
 
 
+SEARCH_FIELDS = (
+    "rate", "ok", "lost_samples", "cpu_share", "rss_peak", "max_backlog", "load", "tally",
+)
+"""What the report keeps of each trial of the max-rate search."""
+
+
 def section_sustained(report: Report, seconds: float, quick: bool) -> None:
     saturated = frame_limit(BITRATE)
     worst = frame_limit(BITRATE, worst_case=True)
@@ -898,113 +875,80 @@ def section_sustained(report: Report, seconds: float, quick: bool) -> None:
         "limit_nominal_frames_per_s": saturated,
         "limit_worst_stuffing_frames_per_s": worst,
         "points": points,
-        "search": [
-            {
-                k: t[k]
-                for k in (
-                    "rate",
-                    "ok",
-                    "lost_samples",
-                    "cpu_share",
-                    "rss_peak",
-                    "max_backlog",
-                    "load",
-                    "tally",
-                )
-            }
-            for t in trials
-        ],
+        "search": [{k: t[k] for k in SEARCH_FIELDS} for t in trials],
         "max_rate": best,
     }
     mb = 1 / 2**20
     if best is None:
         report.add(
-            Figure(
-                "sustained_max_frames_per_s", "sustained input, no sample lost", "frames/s", 0.0,
-                saturated, "1 Mbit/s limit, nominal", note="no tried rate passed",
-            )
+            "sustained_max_frames_per_s", "sustained input, no sample lost", "frames/s", 0.0,
+            saturated, "1 Mbit/s limit, nominal", note="no tried rate passed",
         )
     else:
         at = max((t for t in trials if t["ok"] and t["rate"] == best), key=lambda t: t["rate"])
         bare = trial("bare", best, seconds)
         points["max_rate_daemon"], points["max_rate_bare"] = at, bare
         report.add(
-            Figure(
-                "sustained_max_frames_per_s",
-                "sustained input, no sample lost",
-                "frames/s",
-                best,
-                saturated,
-                "1 Mbit/s limit, nominal",
-                note=f"{best / worst:.2f} × the worst-case-stuffing limit "
-                f"{worst:,.0f}/s; resolution {'2×' if quick else '8 %'}",
-            )
+            "sustained_max_frames_per_s",
+            "sustained input, no sample lost",
+            "frames/s",
+            best,
+            saturated,
+            "1 Mbit/s limit, nominal",
+            note=f"{best / worst:.2f} × the worst-case-stuffing limit "
+            f"{worst:,.0f}/s; resolution {'2×' if quick else '8 %'}",
         )
         report.add(
-            Figure(
-                "cpu_share_max_rate_pct", "CPU at the max sustained rate", "% of a core",
-                at["cpu_share"] * 100, bare["cpu_share"] * 100, "bare python-can recv loop",
-            )
+            "cpu_share_max_rate_pct", "CPU at the max sustained rate", "% of a core",
+            at["cpu_share"] * 100, bare["cpu_share"] * 100, "bare python-can recv loop",
         )
         report.add(
-            Figure(
-                "rss_max_rate_mb", "RSS at the max sustained rate", "MB", at["rss_peak"] * mb,
-                bare["rss_peak"] * mb, "bare python-can recv process",
-            )
+            "rss_max_rate_mb", "RSS at the max sustained rate", "MB", at["rss_peak"] * mb,
+            bare["rss_peak"] * mb, "bare python-can recv process",
         )
     report.add(
-        Figure(
-            "cpu_share_saturated_bus_pct",
-            "CPU on a saturated 1 Mbit/s bus",
-            "% of a core",
-            sat["cpu_share"] * 100,
-            sat_bare["cpu_share"] * 100,
-            "bare python-can recv loop",
-            note=f"{saturated:,.0f} frames/s, {'no sample lost' if sat_ok else 'SAMPLES LOST'}; "
-            f"median of {len(runs['daemon'])} trials each, alternated",
-        )
+        "cpu_share_saturated_bus_pct",
+        "CPU on a saturated 1 Mbit/s bus",
+        "% of a core",
+        sat["cpu_share"] * 100,
+        sat_bare["cpu_share"] * 100,
+        "bare python-can recv loop",
+        note=f"{saturated:,.0f} frames/s, {'no sample lost' if sat_ok else 'SAMPLES LOST'}; "
+        f"median of {len(runs['daemon'])} trials each, alternated",
     )
     per_frame = _cpu_per_frame_us(sat)
     report.add(
-        Figure(
-            "cpu_per_frame_saturated_bus_us",
-            "loop-thread CPU per frame, saturated bus",
-            "µs",
-            per_frame,
-            _cpu_per_frame_us(sat_bare),
-            "bare python-can recv loop",
-            note=f"one core would take ~{1e6 / per_frame:,.0f} frames/s "
-            f"({1e6 / per_frame / saturated:.2f} × the bus)",
-        )
+        "cpu_per_frame_saturated_bus_us",
+        "loop-thread CPU per frame, saturated bus",
+        "µs",
+        per_frame,
+        _cpu_per_frame_us(sat_bare),
+        "bare python-can recv loop",
+        note=f"one core would take ~{1e6 / per_frame:,.0f} frames/s "
+        f"({1e6 / per_frame / saturated:.2f} × the bus)",
     )
     report.add(
-        Figure(
-            "rss_saturated_bus_mb", "RSS on a saturated 1 Mbit/s bus", "MB", sat["rss_peak"] * mb,
-            sat_bare["rss_peak"] * mb, "bare python-can recv process",
-        )
+        "rss_saturated_bus_mb", "RSS on a saturated 1 Mbit/s bus", "MB", sat["rss_peak"] * mb,
+        sat_bare["rss_peak"] * mb, "bare python-can recv process",
     )
     if "1khz_daemon" in points:
         d, b = points["1khz_daemon"], points["1khz_bare"]
         report.add(
-            Figure(
-                "cpu_share_1khz_harness_pct", "CPU, 1 kHz × 6 j (this harness)", "% of a core",
-                d["cpu_share"] * 100, b["cpu_share"] * 100, "bare python-can recv loop",
-                note="no sample lost" if d["ok"] else "SAMPLES LOST",
-            )
+            "cpu_share_1khz_harness_pct", "CPU, 1 kHz × 6 j (this harness)", "% of a core",
+            d["cpu_share"] * 100, b["cpu_share"] * 100, "bare python-can recv loop",
+            note="no sample lost" if d["ok"] else "SAMPLES LOST",
         )
     if big and big["max_rate"] is not None:
         at_big = next(t for t in big["search"] if t["ok"] and t["rate"] == big["max_rate"])
         report.add(
-            Figure(
-                "sustained_max_big_rcvbuf_frames_per_s",
-                "sustained input, 1 MiB receive buffer",
-                "frames/s",
-                big["max_rate"],
-                saturated,
-                "1 Mbit/s limit, nominal",
-                note=f"2,731-frame buffer (SO_RCVBUFFORCE); CPU {at_big['cpu_share']:.0%}, "
-                "resolution 15 %, at most 6 trials",
-            )
+            "sustained_max_big_rcvbuf_frames_per_s",
+            "sustained input, 1 MiB receive buffer",
+            "frames/s",
+            big["max_rate"],
+            saturated,
+            "1 Mbit/s limit, nominal",
+            note=f"2,731-frame buffer (SO_RCVBUFFORCE); CPU {at_big['cpu_share']:.0%}, "
+            "resolution 15 %, at most 6 trials",
         )
 
 
@@ -1058,17 +1002,13 @@ def section_hil(report: Report, run_guest: bool) -> None:
         source += ": its guest run printed no latency, see details)" if attempt else "; --hil)"
     report.details["hil"] = {"source": source, "guest_run": attempt, **hil}
     report.add(
-        Figure(
-            "hil_quiet_over_echo", "HIL stop latency, quiet vcan", "× echo", hil["quiet_over_echo"],
-            None, "ratio to the can-utils echo time", ratio=hil["quiet_over_echo"], note=source,
-        )
+        "hil_quiet_over_echo", "HIL stop latency, quiet vcan", "× echo", hil["quiet_over_echo"],
+        None, "ratio to the can-utils echo time", ratio=hil["quiet_over_echo"], note=source,
     )
     report.add(
-        Figure(
-            "hil_loaded_over_echo", "HIL stop latency, loaded vcan", "× echo",
-            hil["loaded_over_echo"], None, "ratio to the can-utils echo time",
-            ratio=hil["loaded_over_echo"], note=f"{hil['loaded_over_quiet']:.1f} × the quiet bus",
-        )
+        "hil_loaded_over_echo", "HIL stop latency, loaded vcan", "× echo",
+        hil["loaded_over_echo"], None, "ratio to the can-utils echo time",
+        ratio=hil["loaded_over_echo"], note=f"{hil['loaded_over_quiet']:.1f} × the quiet bus",
     )
 
 
@@ -1156,8 +1096,7 @@ def main(argv: list[str] | None = None) -> int:
     missed = [f.label for f in report.figures if f.met is False]
     print("targets missed: " + (", ".join(missed) if missed else "none"))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report.as_json(), indent=1) + "\n")
+        write_json(Path(args.json), report.as_json())
     if args.md:
         Path(args.md).write_text(markdown(report))
     return 0

@@ -36,7 +36,7 @@ from typing import Any
 
 import can
 
-from bench.common import free_port, percentile, virtual_config
+from bench.common import free_port, percentile, virtual_bus, virtual_config, write_json
 from vcs_edge.config import MetricsConfig, RobotConfig
 from vcs_edge.daemon import DaemonLoop
 from vcs_edge.frames import Command, CommandCode
@@ -151,15 +151,8 @@ def daemon_latency(trials: int, metrics_port: int | None = None) -> tuple[list[f
         proxy: list[_TimingBus] = []
 
         def factory(cfg: RobotConfig, filters: list[Any]) -> Any:
-            inner = can.Bus(
-                interface="virtual", channel="bench-lat", ignore_config=True, can_filters=filters
-            )
-            feeder = can.Bus(
-                interface="virtual",
-                channel="bench-lat",
-                ignore_config=True,
-                preserve_timestamps=True,
-            )
+            inner = virtual_bus("bench-lat", can_filters=filters)
+            feeder = virtual_bus("bench-lat", preserve_timestamps=True)
             proxy.append(_TimingBus(inner, feeder, script, trials, ref))
             return proxy[-1]
 
@@ -170,8 +163,7 @@ def daemon_latency(trials: int, metrics_port: int | None = None) -> tuple[list[f
 
 
 def echo_latency(n: int) -> list[float]:
-    rx = can.Bus(interface="virtual", channel="bench-echo", ignore_config=True)
-    tx = can.Bus(interface="virtual", channel="bench-echo", ignore_config=True)
+    rx, tx = virtual_bus("bench-echo"), virtual_bus("bench-echo")
     reply = can.Message(arbitration_id=0x080, is_extended_id=False, data=bytes(5))
     frame = can.Message(arbitration_id=0x101, is_extended_id=False, data=bytes(8))
     out = []
@@ -222,9 +214,10 @@ class _RecvTimer:
         self.inner.shutdown()
 
 
-def _cycles(config: RobotConfig) -> list[list[can.Message]]:
+def _cycles(config: RobotConfig, counters: range) -> list[list[can.Message]]:
+    """A quiet 6-joint cycle per counter: I a little off I_DM, never a trip."""
     codec = config.codec()
-    return [codec.encode_cycle([0.5 + 0.01 * (k % 5)] * 6, [0.5] * 6, counter=k) for k in range(64)]
+    return [codec.encode_cycle([0.5 + 0.01 * (k % 5)] * 6, [0.5] * 6, counter=k) for k in counters]
 
 
 def _paced(seconds: float, send_cycle: Callable[[int], None]) -> int:
@@ -248,16 +241,13 @@ def cpu_breakdown(seconds: float) -> CpuShare:
         timers: list[_RecvTimer] = []
 
         def factory(cfg: RobotConfig, filters: list[Any]) -> Any:
-            inner = can.Bus(
-                interface="virtual", channel="bench-cpu", ignore_config=True, can_filters=filters
-            )
-            timers.append(_RecvTimer(inner))
+            timers.append(_RecvTimer(virtual_bus("bench-cpu", can_filters=filters)))
             return timers[-1]
 
         loop = DaemonLoop(config, bus_factory=factory)
         runner = threading.Thread(target=loop.run, name="daemon-loop")
-        plc = can.Bus(interface="virtual", channel="bench-cpu", ignore_config=True)
-        frames = _cycles(config)
+        plc = virtual_bus("bench-cpu")
+        frames = _cycles(config, range(64))
         runner.start()
         time.sleep(0.5)
         clock = time.pthread_getcpuclockid(runner.ident or 0)
@@ -332,12 +322,11 @@ def _frame_cpu_us(cycles: int, with_metrics: bool) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         config = latency_config(Path(tmp), "bench-frames", 0 if with_metrics else None)
         config = replace(config, metrics=replace(config.metrics, interval_s=1e9))
-        codec = config.codec()
         frames = []
-        for k in range(1, cycles + 1):
-            for m in codec.encode_cycle([0.5 + 0.01 * (k % 5)] * 6, [0.5] * 6, counter=k):
+        for k, cycle in enumerate(_cycles(config, range(1, cycles + 1)), 1):
+            for m in cycle:
                 m.timestamp = k * 0.001
-                frames.append(m)
+            frames += cycle
         ref: list[DaemonLoop] = []
         bus = _ReplayBus(frames, ref)
         loop = DaemonLoop(config, bus_factory=lambda c, f: bus)
@@ -506,8 +495,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _print_metrics_cost(args: argparse.Namespace) -> int:
-    import json
-
     repeats, cycles, trials = (3, 2000, 40) if args.quick else (15, 3000, 200)
     r = metrics_cost(repeats, cycles, trials, args.scrape_hz)
     f, pp = r["frame_cpu_us"], r["cpu_pp"]
@@ -534,7 +521,7 @@ def _print_metrics_cost(args: argparse.Namespace) -> int:
             f"p50 {lat['p50_us']:6.1f} us  p99 {lat['p99_us']:6.1f} us  ({lat['n']} stops)"
         )
     if args.json:
-        Path(args.json).write_text(json.dumps(r, indent=1) + "\n")
+        write_json(Path(args.json), r)
     return 0
 
 

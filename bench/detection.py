@@ -1,9 +1,8 @@
 """Detection quality on the simulator: the paper's Tables 1–4 and the model-based baselines.
 
     python -m bench.detection [--quick] [--robot ARM] [--seeds N] [--rate HZ] [--workers N]
-                              [--json PATH]
-                              [--img-dir DIR] [--cache-dir DIR] [--no-cache] [--no-plots]
-                              [--no-closed-loop] [--fixed-model]
+                              [--json PATH] [--img-dir DIR] [--no-cache] [--no-plots]
+                              [--fixed-model]
 
 Every collision scenario (Table 1: top→bottom and left→right at EOS and NR; Tables 3–4: the
 materials) is simulated once per seed **open-loop** (the robot never stops) and cached; every
@@ -308,6 +307,11 @@ def run_detector(data: RunData, params: DetectorParams, adaptive: bool) -> Batch
     return det.run_batch(data.t, data.measured, data.feedforward, req, data.cycle_start)
 
 
+def detector_modes(data: RunData, params: DetectorParams) -> dict[str, BatchResult]:
+    """The detector's basic and adaptive runs (their residue R is the same: one filter)."""
+    return {mode: run_detector(data, params, mode == "adaptive") for mode in ("basic", "adaptive")}
+
+
 def baseline_signals(
     spec: RunSpec, data: RunData, plan: Plan, residue: np.ndarray[Any, Any]
 ) -> dict[str, np.ndarray[Any, Any]]:
@@ -334,10 +338,8 @@ def evaluate_free(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
     t0 = time.perf_counter()
     data = simulate(spec, cache)
     out: dict[str, Any] = {"spec": asdict(spec), "key": spec.key(), "idm_check_a": data.idm_check_a}
-    residue = None
-    for mode in ("basic", "adaptive"):
-        res = run_detector(data, plan.params, mode == "adaptive")
-        residue = res.residue if residue is None else residue
+    runs = detector_modes(data, plan.params)
+    for mode, res in runs.items():
         fa = metrics.false_alarm_events(
             data.t, np.asarray(res.collision.any(axis=1), dtype=bool), plan.warmup_s
         )
@@ -351,7 +353,7 @@ def evaluate_free(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
         }
     out["peaks"] = {
         name: metrics.peak_after(data.t, sig, plan.warmup_s).tolist()
-        for name, sig in baseline_signals(spec, data, plan, residue).items()
+        for name, sig in baseline_signals(spec, data, plan, runs["basic"].residue).items()
     }
     out["seconds"] = float(data.t[-1] - plan.warmup_s)
     out["wall_s"] = time.perf_counter() - t0
@@ -383,10 +385,8 @@ def evaluate_collision(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
     k_end = min(len(data.t), k0 + round(plan.window_s * spec.rate_hz) + 2)
     out["t_seg"] = data.t[k0:k_end]
     out["force_seg"] = data.contact_force[k0:k_end]
-    residue = None
-    for mode in ("basic", "adaptive"):
-        res = run_detector(data, plan.params, mode == "adaptive")
-        residue = res.residue if residue is None else residue
+    runs = detector_modes(data, plan.params)
+    for mode, res in runs.items():
         out["methods"][mode] = score(
             data.t, res.collision, t_fc, k0, period, plan, data.contact_force
         )
@@ -395,7 +395,7 @@ def evaluate_collision(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
             "pre_peak": metrics.peak_after(data.t, sig, plan.warmup_s, stop=k0),
             "seg": sig[k0:k_end],
         }
-        for name, sig in baseline_signals(spec, data, plan, residue).items()
+        for name, sig in baseline_signals(spec, data, plan, runs["basic"].residue).items()
     }
     out["wall_s"] = time.perf_counter() - t0
     return out
@@ -542,17 +542,15 @@ def evaluate(plan: Plan, workers: int = 2, cache: bool = True) -> dict[str, Any]
         prog = robot_program(RunSpec(**run["spec"]))
         for nm in names:
             label = "momentum" if nm == _momentum_name(plan.k_o) else nm
-            run["methods"][label] = score_baseline(
-                run, nm, np.asarray(thresholds["all"][prog][nm]), plan
-            )
+            free_thr = np.asarray(thresholds["free"][prog][nm])
+            for variant, thr in (
+                (label, np.asarray(thresholds["all"][prog][nm])),
+                (f"{label}:free-tuned", free_thr),
+                (f"{label}:free+margin", (1.0 + FREE_MARGIN) * free_thr),
+            ):
+                run["methods"][variant] = score_baseline(run, nm, thr, plan)
             if nm == _momentum_name(plan.k_o):
                 run["methods"][nm] = run["methods"]["momentum"]
-            run["methods"][f"{label}:free-tuned"] = score_baseline(
-                run, nm, np.asarray(thresholds["free"][prog][nm]), plan
-            )
-            run["methods"][f"{label}:free+margin"] = score_baseline(
-                run, nm, (1.0 + FREE_MARGIN) * np.asarray(thresholds["free"][prog][nm]), plan
-            )
 
     # closed-loop re-runs: the stop requested at each headline method's trip
     if plan.closed_loop:
@@ -737,6 +735,11 @@ def _axes(counts: list[int], n: int) -> str:
     return " ".join("•" if c == n else ("_" if c == 0 else str(c)) for c in counts)
 
 
+def _paper_axes(bits: str) -> str:
+    """The paper's axes ("010000") in ``_axes``'s characters."""
+    return " ".join("•" if c == "1" else "_" for c in bits)
+
+
 def render(report: dict[str, Any]) -> str:
     meta = report["meta"]
     plan = meta["plan"]
@@ -772,8 +775,7 @@ def render(report: dict[str, Any]) -> str:
             paper = PAPER["table2"].get(name)
             ptxt = ""
             if paper and mode in ("basic", "adaptive"):
-                bits = paper[0 if mode == "basic" else 1]
-                ptxt = "paper " + " ".join("•" if c == "1" else "_" for c in bits)
+                ptxt = "paper " + _paper_axes(paper[0 if mode == "basic" else 1])
             lines.append(
                 f"  {mode:9s} {name:28s} {_axes(row['methods'][mode]['axes_100ms'], n)}   {ptxt}"
             )
@@ -786,7 +788,7 @@ def render(report: dict[str, Any]) -> str:
         for mode in ("basic", "adaptive"):
             m = row["methods"][mode]
             ptxt = (
-                f"paper {1000 * pa:.0f} ms, " + " ".join("•" if c == "1" else "_" for c in pax)
+                f"paper {1000 * pa:.0f} ms, " + _paper_axes(pax)
                 if pa and mode == "adaptive"
                 else ""
             )

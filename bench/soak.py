@@ -341,6 +341,15 @@ class _Watch:
             for st in self.counter.stops[:limit]
         ]
 
+    def as_dict(self, limit: int | None = None) -> dict[str, Any]:
+        """The result of this detector: false stops (the first ``limit``), state, trace."""
+        return {
+            "false_stops": self.counter.count,
+            "stops": self.stops(limit),
+            "final_state": self.det.export_state().as_dict(),
+            "trace": self.trace.as_dict(),
+        }
+
 
 def run_one(spec: RunSpec, params: DetectorParams) -> dict[str, Any]:
     """Stream one run through both detectors; returns its JSON-ready result."""
@@ -360,16 +369,7 @@ def run_one(spec: RunSpec, params: DetectorParams) -> dict[str, Any]:
     n_samples = round(spec.duration_s * spec.rate_hz)
 
     def result(sim_s: float, complete: bool) -> dict[str, Any]:
-        modes = {
-            mode: {
-                "false_stops": w.counter.count,
-                "stops": w.stops(),
-                "final_state": w.det.export_state().as_dict(),
-                "counters": asdict(w.det.counters),
-                "trace": w.trace.as_dict(),
-            }
-            for mode, w in watches.items()
-        }
+        modes = {m: {**w.as_dict(), "counters": asdict(w.det.counters)} for m, w in watches.items()}
         return {
             "spec": asdict(spec),
             "complete": complete,
@@ -705,13 +705,8 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
     for m, w in watches.items():
         assert w.context is not None
         w.context.finish()
-        methods[m] = {
-            "false_stops": w.counter.count,
-            "trip_samples": sum(st["trips"] for st in w.counter.stops),
-            "stops": w.stops(2 * MAX_CONTEXTS),
-            "final_state": w.det.export_state().as_dict(),
-            "trace": w.trace.as_dict(),
-        }
+        trip_samples = sum(st["trips"] for st in w.counter.stops)
+        methods[m] = {**w.as_dict(2 * MAX_CONTEXTS), "trip_samples": trip_samples}
     for name, c in consts.items():
         methods[name] = c.as_dict()
     methods["const_cold+0"]["commissioned_peak"] = [round(v, 5) for v in cold_peak]
