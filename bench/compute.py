@@ -59,13 +59,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench.common import git_commit, percentile, virtual_bus, write_json
+from bench.common import ROOT, git_commit, percentile, virtual_bus, write_json
 from bench.detector_step import quiet_cli, step_rows, time_floor, time_step, write_csv
 from vcs_edge import _build
 
-ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "ns12.yaml"
-RESULTS = ROOT / "bench" / "results" / "compute.json"
 
 BITRATE = 1_000_000
 RCVBUF_FRAMES = 278  # classic frames in the default SO_RCVBUF (212,992 B; docs/testing.md)
@@ -107,12 +105,12 @@ REFERENCE_BASELINE = {
 # ------------------------------------------------------------------ metric helpers (tested)
 
 
-def spread(values: Sequence[float]) -> dict[str, float]:
-    """p50 (the median), p99 (nearest rank) and max."""
+def spread(values: Sequence[float], scale: float = 1.0) -> dict[str, float]:
+    """p50 (the median), p99 (nearest rank) and max, times ``scale``; and the count."""
     return {
-        "p50": statistics.median(values),
-        "p99": percentile(values, 0.99),
-        "max": max(values),
+        "p50": statistics.median(values) * scale,
+        "p99": percentile(values, 0.99) * scale,
+        "max": max(values) * scale,
         "n": float(len(values)),
     }
 
@@ -372,25 +370,16 @@ def write_candump(path: Path, duration_s: float) -> int:
 
     codec = load_config(CONFIG).codec()
     run = _synthetic(duration_s, seed=5)
-    n = 0
+    columns = (run.t, run.measured, run.feedforward, run.cycle_start)
     with path.open("w") as f:
-        for k, (t, i, m, c) in enumerate(
-            zip(
-                run.t.tolist(),
-                run.measured.tolist(),
-                run.feedforward.tolist(),
-                run.cycle_start.tolist(),
-                strict=True,
-            )
-        ):
+        for k, (t, i, m, c) in enumerate(zip(*(a.tolist() for a in columns), strict=True)):
             for s, msg in enumerate(codec.encode_cycle(i, m, counter=k, cycle_start=bool(c))):
                 # Frames of a cycle 50 µs apart on the bus, as a candump would stamp them.
                 f.write(
                     f"({t + s * 5e-5:.6f}) vcan0 {msg.arbitration_id:03X}#"
                     f"{msg.data.hex().upper()}\n"
                 )
-            n += 1
-    return n
+    return len(run.t)
 
 
 def timed_side_by_side(fns: Sequence[Callable[[], object]], repeats: int) -> list[list[float]]:
@@ -412,6 +401,16 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
     import can
     import numpy as np
 
+    def against(
+        args: list[str], baseline: Callable[[], object], data_s: float
+    ) -> tuple[list[float], list[float], float, float]:
+        """``vcs-edge replay ARGS --json`` and ``baseline``, timed side by side: their wall
+        times and their multiples of real time."""
+        cli = quiet_cli(["replay", *args, "--json"])
+        replay, base = timed_side_by_side([cli, baseline], repeats)
+        x = realtime_multiple(data_s, statistics.median(replay))
+        return replay, base, x, realtime_multiple(data_s, statistics.median(base))
+
     with tempfile.TemporaryDirectory(prefix="compute_") as tmp:
         csv_path = Path(tmp) / "run.csv"
         samples = write_csv(csv_path, duration_s)
@@ -421,11 +420,7 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
         def numpy_read() -> None:
             np.loadtxt(csv_path, delimiter=",", skiprows=1, usecols=cols, comments=None)
 
-        replay, base = timed_side_by_side(
-            [quiet_cli(["replay", str(csv_path), "--json"]), numpy_read], repeats
-        )
-        x = realtime_multiple(data_s, statistics.median(replay))
-        bx = realtime_multiple(data_s, statistics.median(base))
+        replay, base, x, bx = against([str(csv_path)], numpy_read, data_s)
         report.details["replay_csv"] = {
             "samples": samples,
             "data_s": data_s,
@@ -453,15 +448,8 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
             for _ in can.LogReader(str(log_path)):
                 pass
 
-        replay, base = timed_side_by_side(
-            [
-                quiet_cli(["replay", str(log_path), "--config", str(CONFIG), "--json"]),
-                reader_alone,
-            ],
-            repeats,
-        )
-        x = realtime_multiple(data_s, statistics.median(replay))
-        bx = realtime_multiple(data_s, statistics.median(base))
+        log_args = [str(log_path), "--config", str(CONFIG)]
+        replay, base, x, bx = against(log_args, reader_alone, data_s)
         report.details["replay_candump"] = {
             "cycles": cycles,
             "frames": cycles * FRAMES_PER_CYCLE,
@@ -492,22 +480,18 @@ def section_latency(report: Report, trials: int, echo_n: int, cpu_s: float) -> N
         share, cycles = cpu.loop, cpu.cycles
     finally:
         logging.disable(logging.NOTSET)
-    d, e, c = spread(lat), spread(echo), spread(lat_cpu)
-    report.details["latency_virtual"] = {
-        "daemon_us": {k: v * 1e6 if k != "n" else v for k, v in d.items()},
-        "daemon_thread_cpu_us": {k: v * 1e6 if k != "n" else v for k, v in c.items()},
-        "echo_us": {k: v * 1e6 if k != "n" else v for k, v in e.items()},
-    }
+    d, e, c = spread(lat, 1e6), spread(echo, 1e6), spread(lat_cpu, 1e6)
+    report.details["latency_virtual"] = {"daemon_us": d, "daemon_thread_cpu_us": c, "echo_us": e}
     for q in ("p50", "p99", "max"):
         report.add(
-            f"latency_virtual_{q}_us", f"stop latency, virtual bus, {q}", "µs", d[q] * 1e6,
-            e[q] * 1e6, f"python-can echo {q}",
+            f"latency_virtual_{q}_us", f"stop latency, virtual bus, {q}", "µs", d[q], e[q],
+            f"python-can echo {q}",
             note=f"{len(lat)} collisions" if q == "p50" else "",
         )
     for q in ("p50", "p99"):
         report.add(
-            f"latency_virtual_cpu_{q}_us", f"stop path, loop-thread CPU time, {q}", "µs",
-            c[q] * 1e6, e[q] * 1e6, f"python-can echo {q}, wall",
+            f"latency_virtual_cpu_{q}_us", f"stop path, loop-thread CPU time, {q}", "µs", c[q],
+            e[q], f"python-can echo {q}, wall",
             note="wall minus this = waiting (preemption, GIL)" if q == "p99" else "",
         )
     report.details["cpu_share_1khz"] = {"share": share, "cycles": cycles, "seconds": cpu_s}
@@ -1032,20 +1016,18 @@ def run(quick: bool, sections: Iterable[str], hil: bool) -> Report:
         "section_load": {},
         "section_seconds": {},
     }
+    run_section: dict[str, Callable[[], None]] = {
+        "detector": lambda: section_detector(report, 2.0 if quick else 20.0, 3 if quick else 7),
+        "replay": lambda: section_replay(report, 2.0 if quick else 20.0, 3 if quick else 5),
+        "latency": lambda: section_latency(
+            report, 10 if quick else 200, 2000 if quick else 10000, 0.6 if quick else 10.0
+        ),
+        "sustained": lambda: section_sustained(report, 0.6 if quick else 5.0, quick),
+        "hil": lambda: section_hil(report, hil),
+    }
     for name in sections:
         t0 = time.perf_counter()
-        if name == "detector":
-            section_detector(report, 2.0 if quick else 20.0, 3 if quick else 7)
-        elif name == "replay":
-            section_replay(report, 2.0 if quick else 20.0, 3 if quick else 5)
-        elif name == "latency":
-            section_latency(
-                report, 10 if quick else 200, 2000 if quick else 10000, 0.6 if quick else 10.0
-            )
-        elif name == "sustained":
-            section_sustained(report, 0.6 if quick else 5.0, quick)
-        elif name == "hil":
-            section_hil(report, hil)
+        run_section[name]()
         report.meta["section_seconds"][name] = round(time.perf_counter() - t0, 1)
         report.meta["section_load"][name] = _load()
     report.meta["load_end"] = _load()

@@ -41,8 +41,6 @@ from vcs_edge.config import MetricsConfig, RobotConfig
 from vcs_edge.daemon import DaemonLoop
 from vcs_edge.frames import Command, CommandCode
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def latency_config(tmp: Path, channel: str, metrics_port: int | None = None) -> RobotConfig:
     config = virtual_config(tmp, channel)

@@ -27,9 +27,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from bench.common import free_port, pyplot, save_figure
+from bench.common import ROOT, free_port, pyplot, save_figure
 
-ROOT = Path(__file__).resolve().parents[1]
 RULES = ROOT / "configs" / "monitoring" / "vcs-edge-rules.yml"
 ROBOT = "ns12"  # robot.name of the packaged config the demo runs
 

@@ -53,10 +53,9 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines import momentum
-from bench.common import cached_json, fan_out, git_commit, machine, new_figure
+from bench.common import ROOT, cached_json, fan_out, git_commit, machine, new_figure
 from vcs_edge.detector import DEFAULT, BatchResult, Detector, DetectorParams
 
-ROOT = Path(__file__).resolve().parent.parent
 CACHE_DIR = ROOT / "bench" / ".cache" / "detection"
 RESULTS = ROOT / "bench" / "results" / "detection.json"
 IMG_DIR = ROOT / "docs" / "img"
@@ -241,10 +240,11 @@ def simulate(spec: RunSpec, cache: bool = True) -> RunData:
     path = CACHE_DIR / f"{spec.key()}.npz"
     if cache and path.is_file():
         with np.load(path) as z:
+            fc_t, fc_k = float(z["first_contact_t"]), int(z["first_contact_sample"])
             return RunData(
                 **{k: z[k] for k in ARRAYS},
-                first_contact_t=_none_if_nan(float(z["first_contact_t"])),
-                first_contact_sample=_none_if_neg(int(z["first_contact_sample"])),
+                first_contact_t=None if math.isnan(fc_t) else fc_t,
+                first_contact_sample=None if fc_k < 0 else fc_k,
                 peak_force=float(z["peak_force"]),
                 idm_check_a=float(z["idm_check_a"]),
             )
@@ -284,14 +284,6 @@ def _idm_check(sim: Any, rows: Sequence[Any]) -> float:
     idm = np.array([rows[j].feedforward for j in k])
     cm = momentum.controller_model(sim.config)
     return momentum.check_against_feedforward(cm, ref.q[k], ref.qd[k], ref.qdd[k], idm)
-
-
-def _none_if_nan(x: float) -> float | None:
-    return None if math.isnan(x) else x
-
-
-def _none_if_neg(x: int) -> int | None:
-    return None if x < 0 else x
 
 
 # -- the methods on one run ----------------------------------------------------------------------
@@ -617,10 +609,8 @@ def aggregate(
             "collision_runs_before_contact": len(pre),
             "examples": pre[:5],
         }
-    fa["basic"]["fa_times"] = [r["basic"]["fa_times"] for r in free if r["basic"]["fa_times"]]
-    fa["adaptive"]["fa_times"] = [
-        r["adaptive"]["fa_times"] for r in free if r["adaptive"]["fa_times"]
-    ]
+    for mode in ("basic", "adaptive"):
+        fa[mode]["fa_times"] = [r[mode]["fa_times"] for r in free if r[mode]["fa_times"]]
 
     scen: dict[str, Any] = {}
     for name in plan.scenarios:
@@ -861,16 +851,8 @@ _METHOD_COLORS = {
 
 def _arrays(res: BatchResult, lo: int = 0, hi: int | None = None) -> dict[str, Any]:
     """The arrays ``vcs_edge.plot.figure`` reads, for samples lo..hi of a batch run."""
-    sl = slice(lo, hi)
-    return {
-        "t": res.t[sl],
-        "residue": res.residue[sl],
-        "s_coll": res.s_coll[sl],
-        "s_ident": res.s_ident[sl],
-        "motion": res.motion[sl],
-        "sensitivity": res.sensitivity[sl],
-        "collision": res.collision[sl],
-    }
+    names = ("t", "residue", "s_coll", "s_ident", "motion", "sensitivity", "collision")
+    return {name: getattr(res, name)[lo:hi] for name in names}
 
 
 def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -> list[Path]:

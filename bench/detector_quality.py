@@ -41,10 +41,6 @@ def _run_detector(run: SyntheticRun, params: DetectorParams, adaptive: bool):
     return det.run_batch(run.t, run.measured, run.feedforward, req, run.cycle_start)
 
 
-def _score(run: SyntheticRun, trips: np.ndarray, t_from: float) -> dict[str, Any]:
-    return _score_times(run.t, run.collisions, trips, t_from)
-
-
 def _score_times(t: np.ndarray, collisions: Any, trips: np.ndarray,
                  t_from: float) -> dict[str, Any]:
     """False alarms outside collision windows and the detection delay of each collision."""
@@ -70,11 +66,11 @@ def _job(kind: str, rate: float, seed: int, phase: str, peak: float,
                        collisions=((phase, main, peak),))
     out: dict[str, Any] = {"kind": kind, "rate": rate, "seed": seed, "phase": phase,
                            "peak": peak}
-    for mode, adaptive in (("basic", False), ("adaptive", True)):
-        res = _run_detector(run, params, adaptive)
-        out[mode] = _score(run, res.collision.any(axis=1), WARMUP_S)
+    runs = {mode: _run_detector(run, params, mode == "adaptive") for mode in ("basic", "adaptive")}
+    for mode, res in runs.items():
+        out[mode] = _score_times(run.t, run.collisions, res.collision.any(axis=1), WARMUP_S)
         out[mode]["final_bias"] = res.coll_bias[-1].round(3).tolist()
-    out["abs_r"] = np.abs(_run_detector(run, params, False).residue)
+    out["abs_r"] = np.abs(runs["basic"].residue)
     out["t"] = run.t
     out["collisions"] = run.collisions
     return out
@@ -116,19 +112,11 @@ def evaluate(params: DetectorParams, rates: tuple[float, ...], seeds: int, peaks
                 table[f"{ph}@{pk}A"] = row
         rate_rep["table"] = table
         # Totals over all phases, and paired comparisons on the collisions both methods catch.
-        per_method: dict[str, list[float | None]] = {"basic": [], "adaptive": [], "constant": []}
-        for r in coll:
-            per_method["basic"] += r["basic"]["delays"]
-            per_method["adaptive"] += r["adaptive"]["delays"]
-        for ph in PHASES:
-            for pk in peaks:
-                per_method["constant"] += const_delays[(ph, pk)]
         # const_delays is ordered by (phase, peak), coll by job order: align by sorting the same way
-        order = sorted(range(len(coll)), key=lambda k: (PHASES.index(coll[k]["phase"]),
-                                                        peaks.index(coll[k]["peak"])))
-        basic = [per_method["basic"][k] for k in order]
-        adaptive = [per_method["adaptive"][k] for k in order]
-        constant = per_method["constant"]
+        order = sorted(coll, key=lambda r: (PHASES.index(r["phase"]), peaks.index(r["peak"])))
+        basic = [d for r in order for d in r["basic"]["delays"]]
+        adaptive = [d for r in order for d in r["adaptive"]["delays"]]
+        constant = [d for ph in PHASES for pk in peaks for d in const_delays[(ph, pk)]]
         rate_rep["totals"] = {m: _summ(v) for m, v in
                               (("basic", basic), ("adaptive", adaptive), ("constant", constant))}
         rate_rep["paired_ms"] = {

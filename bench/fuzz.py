@@ -48,12 +48,11 @@ from typing import Any
 
 import can
 
-from bench.common import fan_out, virtual_config
+from bench.common import ROOT, fan_out, virtual_config
 from vcs_edge.config import RobotConfig
 from vcs_edge.daemon.lockstep import LockStep, private_channel
 from vcs_edge.frames import Command, CommandCode, StopReason
 
-ROOT = Path(__file__).resolve().parents[1]
 RUN = ROOT / "configs" / "example-left-right-eos.csv"
 RESULTS = ROOT / "bench" / "results" / "fuzz.json"
 KINDS = ("reject", "replay", "random", "error", "armed")
@@ -308,11 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     jobs += [("random", node_loops, 10.0 * load_run().period), ("armed", node_loops, 1.0)]
     results = fan_out(fuzz_run, jobs, args.workers)
     print("the box run in a loop (one contact per 15 s); rate = fuzz frames per control cycle")
-    head = ("kind", "rate", "robot s", "caught", "covered", "false", "fuzz", "frames/s")
-    print(
-        f"{head[0]:8} {head[1]:>5} {head[2]:>7} {head[3]:>8} {head[4]:>8} {head[5]:>6}"
-        f" {head[6]:>9} {head[7]:>9}  faults"
-    )
+    print(f"{'kind':8} {'rate':>5} {'robot s':>7} {'caught':>8} {'covered':>8} {'false':>6}"
+          f" {'fuzz':>9} {'frames/s':>9}  faults")
     for r in results:
         n = r["contacts"]
         faults = ", ".join(f"{k} {v}" for k, v in r["faults"].items()) or "-"

@@ -50,7 +50,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines.constant import filtered_residue
-from bench.common import command_line, new_figure, parse_set, trip_decision, write_json
+from bench.common import ROOT, command_line, new_figure, parse_set, trip_decision, write_json
 from vcs_edge.detector import (
     DEFAULT,
     BatchResult,
@@ -71,9 +71,8 @@ from vcs_edge.replay.tabular import (
     resolve,
 )
 
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_DATA = REPO.parent / "shared" / "data" / "doosan-dev"
-FIG_DIR = REPO / "bench" / "results" / "real"
+DEFAULT_DATA = ROOT.parent / "shared" / "data" / "doosan-dev"
+FIG_DIR = ROOT / "bench" / "results" / "real"
 FREE = "free7.csv"
 COLLISION = "collision4-dev.csv"
 ADAPT_AT_S = 0.5
@@ -375,12 +374,8 @@ def event_figure(run: Run, event: CollisionEvent, labels: Labels, title: str, pa
     lo = int(np.searchsorted(run.t, event.t - before_s))
     hi = int(np.searchsorted(run.t, event.t + after_s))
     t = run.t[lo:hi]
-    n = run.abs_residue.shape[1]
-    fig = new_figure((8.0, 1.25 * n + 0.8), layout=None)  # constrained layout: 1 s a figure
-    fig.subplots_adjust(left=0.09, right=0.98, top=1 - 0.35 / fig.get_figheight(),
-                        bottom=0.45 / fig.get_figheight(), hspace=0.15)
-    axes = fig.subplots(n, 1, sharex=True)
-    for j, ax in enumerate(np.atleast_1d(axes)):
+    fig, axes = _joint_rows(run.abs_residue.shape[1], 8.0, 1.25, 0.09, 0.98)
+    for j, ax in enumerate(axes):
         if run.motion is not None:
             for value, (color, _) in _MOTION_SHADE.items():
                 mask = run.motion[lo:hi, j] == value
@@ -409,23 +404,26 @@ def event_figure(run: Run, event: CollisionEvent, labels: Labels, title: str, pa
         ax.set_ylabel(f"J{j + 1} [A]", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, lw=0.3, alpha=0.5)
-    first = np.atleast_1d(axes)[0]
-    first.legend(fontsize=6, ncol=3, loc="upper left")
-    np.atleast_1d(axes)[-1].set_xlabel("t [s]   (green: label window, light: +0.1 s; grey: "
-                                       "MOVING, orange/violet: reversing, red: impulse)",
-                                       fontsize=7)
+    axes[0].legend(fontsize=6, ncol=3, loc="upper left")
+    axes[-1].set_xlabel("t [s]   (green: label window, light: +0.1 s; grey: MOVING, "
+                        "orange/violet: reversing, red: impulse)", fontsize=7)
     fig.suptitle(title, fontsize=9)
     fig.savefig(path, dpi=70)
     return path
 
 
+def _joint_rows(n: int, width: float, row_h: float, left: float, right: float) -> tuple[Any, Any]:
+    """A figure of one row of axes per joint, its margins fixed (a constrained layout takes a
+    second a figure)."""
+    fig = new_figure((width, row_h * n + 0.8), layout=None)
+    h = fig.get_figheight()
+    fig.subplots_adjust(left=left, right=right, top=1 - 0.35 / h, bottom=0.45 / h, hspace=0.15)
+    return fig, np.atleast_1d(fig.subplots(n, 1, sharex=True))
+
+
 def overview_figure(run: Run, labels: Labels, title: str, path: Path) -> Path:
     """The whole log for one method: per joint |R| and the threshold, windows and events."""
-    n = run.abs_residue.shape[1]
-    fig = new_figure((11.0, 1.1 * n + 0.8), layout=None)
-    fig.subplots_adjust(left=0.07, right=0.99, top=1 - 0.35 / fig.get_figheight(),
-                        bottom=0.45 / fig.get_figheight(), hspace=0.15)
-    axes = np.atleast_1d(fig.subplots(n, 1, sharex=True))
+    fig, axes = _joint_rows(run.abs_residue.shape[1], 11.0, 1.1, 0.07, 0.99)
     hits = match(run.times, labels)
     for j, ax in enumerate(axes):
         for on, end in zip(labels.onsets, labels.ends, strict=True):

@@ -174,11 +174,8 @@ def run_case(
     ramp = config.force_ramp
     assert ramp is not None
     if case.direction is not None:
-        config = dataclasses.replace(
-            config, force_ramp=dataclasses.replace(ramp, direction=case.direction)
-        )
-        ramp = config.force_ramp
-        assert ramp is not None
+        ramp = dataclasses.replace(ramp, direction=case.direction)
+        config = dataclasses.replace(config, force_ramp=ramp)
     sim = Simulation(config)
     n = sim.n_joints
     dets = {m: Detector(n, params) for m in MODES}

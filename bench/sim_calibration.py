@@ -37,11 +37,10 @@ from typing import Any
 import numpy as np
 
 from bench.baselines.constant import filtered_residue
-from bench.common import pyplot, save_figure
+from bench.common import ROOT, pyplot, save_figure
 
-REPO = Path(__file__).resolve().parent.parent
-DATA = REPO.parent / "shared" / "data" / "doosan-dev"
-FIGURE = REPO / "docs" / "img" / "sim-calibration.png"
+DATA = ROOT.parent / "shared" / "data" / "doosan-dev"
+FIGURE = ROOT / "docs" / "img" / "sim-calibration.png"
 ARM = "cobot6"
 SCENARIO = "random-ptp"
 BANDS = ((0.0, 1.0), (1.0, 5.0), (5.0, 20.0))
@@ -76,16 +75,12 @@ def simulate(rate_hz: float, program_seed: int, seed: int = 0) -> Log:
     sim = Simulation.from_scenario(
         SCENARIO, seed=seed, rate_hz=rate_hz, arm=ARM, program_seed=program_seed
     )
-    rows = [(s.t, *s.measured, *s.feedforward, *s.qd) for s in sim.run(default_duration(SCENARIO))]
-    a = np.asarray(rows, dtype=float)
-    n = N_JOINTS
-    return Log(
-        f"sim {ARM} {rate_hz:g} Hz program {program_seed}",
-        a[:, 0],
-        a[:, 1 : 1 + n],
-        a[:, 1 + n : 1 + 2 * n],
-        a[:, 1 + 2 * n : 1 + 3 * n],
+    samples = list(sim.run(default_duration(SCENARIO)))
+    t, i, idm, qd = (
+        np.array([getattr(s, k) for s in samples], dtype=float)
+        for k in ("t", "measured", "feedforward", "qd")
     )
+    return Log(f"sim {ARM} {rate_hz:g} Hz program {program_seed}", t, i, idm, qd)
 
 
 def _low_pass_model(log: Log) -> FloatArray:

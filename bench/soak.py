@@ -624,9 +624,7 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
             request_t = s.t
         d = warm.step(s.t, s, request)
         if not d.warming_up:
-            for j, r in enumerate(d.residue):
-                if abs(r) > peak[j]:
-                    peak[j] = abs(r)
+            peak = [max(p, abs(r)) for p, r in zip(peak, d.residue, strict=True)]
         if s.t >= warm.trace.next_t:
             warm.record(s.t, d)
     exported = warm.det.export_state()
@@ -651,18 +649,13 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
     thermal = sim.config.effects.thermal
     watches = {m: _Watch(n, params, spec) for m in RESTART_DETECTORS}
     watches["restored"].det.restore_state(saved)  # the daemon at start (core.py)
-    consts = {
-        "const_warm+0": ConstantMonitor(warm_thr["+0"], spec.trace_every_s),
-        "const_warm+15": ConstantMonitor(warm_thr["+15"], spec.trace_every_s),
-        "const_cold+0": ConstantMonitor(None, spec.trace_every_s),
-        "const_cold+15": ConstantMonitor(None, spec.trace_every_s),
-    }
+    consts = {f"const_warm{k}": ConstantMonitor(v, spec.trace_every_s) for k, v in warm_thr.items()}
+    consts |= {f"const_cold{k}": ConstantMonitor(None, spec.trace_every_s) for k in warm_thr}
     cold_peak = [0.0] * n
     commissioned = False
     drift: list[list[float]] = []
     relearn_t: float | None = None
     const_list = list(consts.values())
-    const_cold = [consts["const_cold+0"], consts["const_cold+15"]]
     trace0 = watches["restored"].trace
     contact_samples = 0
     for s, at_request in samples_with_request(
@@ -681,14 +674,11 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
                 c.observe(t, residue)
             if not commissioned:
                 if t < spec.commission_s:
-                    for j, r in enumerate(residue):
-                        if abs(r) > cold_peak[j]:
-                            cold_peak[j] = abs(r)
+                    cold_peak = [max(p, abs(r)) for p, r in zip(cold_peak, residue, strict=True)]
                 else:
                     commissioned = True
-                    cold_thr = constant_thresholds(cold_peak)
-                    const_cold[0].set_threshold(cold_thr["+0"])
-                    const_cold[1].set_threshold(cold_thr["+15"])
+                    for k, thr in constant_thresholds(cold_peak).items():
+                        consts[f"const_cold{k}"].set_threshold(thr)
         if t >= trace0.next_t:
             for m, w in watches.items():
                 w.record(t, decisions[m])
@@ -930,11 +920,18 @@ def _tail(args: argparse.Namespace, params: DetectorParams) -> dict[str, Any]:
     }
 
 
-def _run_title(mode: str, spec: dict[str, Any]) -> str:
-    return (
+def _run_panel(ax: Any, run: dict[str, Any], mode: str) -> None:
+    """A soak panel's common parts: the mode's false stops (red), the run as title, a grid."""
+    for stop in run["modes"][mode]["stops"]:
+        ax.axvline(stop["t"] / 3600.0, color="r", lw=0.6, alpha=0.6)
+    spec = run["spec"]
+    ax.set_title(
         f"{mode}, {spec['run_id']}: payload {spec['payload_error_pct']:+g} %, "
-        f"model {spec['model_seed']}, seed {spec['seed']}"
+        f"model {spec['model_seed']}, seed {spec['seed']}",
+        fontsize=8,
     )
+    ax.grid(alpha=0.3)
+    ax.tick_params(labelsize=7)
 
 
 def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
@@ -955,17 +952,13 @@ def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
             ax.plot(hours, ys, lw=1.0, color=colors[j % len(colors)], label=f"J{j + 1}")
         for j, ys in enumerate(zip(*tr["coll_ident"], strict=True)):
             ax.plot(hours, ys, lw=0.8, ls="--", color=colors[j % len(colors)])
-        for stop in run["modes"]["adaptive"]["stops"]:
-            ax.axvline(stop["t"] / 3600.0, color="r", lw=0.6, alpha=0.6)
+        _run_panel(ax, run, "adaptive")
         twin = ax.twinx()
         rows = run["drift"]["rows"]
         twin.plot([r[0] / 3600.0 for r in rows], [r[1] for r in rows], color="0.6", lw=0.8)
         twin.set_ylim(0.8, 1.01)
         twin.tick_params(labelsize=7, colors="0.5")
-        ax.set_title(_run_title("adaptive", run["spec"]), fontsize=8)
         ax.set_xlabel("simulated time (h)", fontsize=8)
-        ax.grid(alpha=0.3)
-        ax.tick_params(labelsize=7)
     axes[0][0].set_ylabel("A (solid: applied Coll_bias, dashed: Coll_ident)", fontsize=8)
     axes[0][0].legend(fontsize=7, ncol=3)
     fig.suptitle(
@@ -991,11 +984,7 @@ def plot(result: dict[str, Any], bias_png: Path, margin_png: Path) -> None:
             for j, ys in enumerate(zip(*tr["margin"], strict=True)):
                 ax.plot(hours, ys, lw=0.8, color=colors[j % len(colors)], label=f"J{j + 1}")
             ax.axhline(1.0, color="k", lw=0.8, ls="--")
-            for stop in run["modes"][mode]["stops"]:
-                ax.axvline(stop["t"] / 3600.0, color="r", lw=0.6, alpha=0.6)
-            ax.set_title(_run_title(mode, run["spec"]), fontsize=8)
-            ax.grid(alpha=0.3)
-            ax.tick_params(labelsize=7)
+            _run_panel(ax, run, mode)
             if col == 0:
                 ax.set_ylabel(f"{mode}: max |R|/S_coll", fontsize=8)
             if row == len(MODES) - 1:
