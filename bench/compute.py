@@ -55,7 +55,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -668,6 +668,8 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
         cpu = time.clock_gettime(clock) - cpu0
         rss_peak = max(rss_peak, read_rss())
         got = received_now()
+        drained = got >= expected
+        tally = InputTally(cycles, producer.sent, producer.dropped, got, None, drained=drained)
         if mode == "daemon":
             pipe = loop.daemon.pipeline
             stats = pipe.pairer.stats()
@@ -678,20 +680,10 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
                 "rejected_frames": pipe.rejected_total,
                 "pairing": asdict(stats),
             }
-            tally = InputTally(
-                cycles_sent=cycles,
-                frames_sent=producer.sent,
-                frames_dropped=producer.dropped,
-                frames_received=got,
-                samples=stats.samples,
-                incomplete=stats.incomplete,
-                missed=stats.missed,
-                faults=sum(v for k, v in counts.items() if k.startswith("fault_")),
-                drained=got >= expected,
-            )
-        else:
-            tally = InputTally(
-                cycles, producer.sent, producer.dropped, got, None, drained=got >= expected
+            faults = sum(v for k, v in counts.items() if k.startswith("fault_"))
+            tally = replace(
+                tally, samples=stats.samples, incomplete=stats.incomplete, missed=stats.missed,
+                faults=faults,
             )
         stop()
         runner.join(30)

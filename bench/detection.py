@@ -744,9 +744,8 @@ def render(report: dict[str, Any]) -> str:
         f"  {'scenario':28s} {'basic':>22s} {'adaptive':>22s} {'reduction %':>18s}   paper b/a/red",
     ]
     scen = report["scenarios"]
-    for name, row in scen.items():
-        if row["table"] != "1-2":
-            continue
+    table12 = {name: row for name, row in scen.items() if row["table"] == "1-2"}
+    for name, row in table12.items():
         b, a = row["methods"]["basic"]["detection_ms"], row["methods"]["adaptive"]["detection_ms"]
         p = PAPER["table1"].get(name)
         ptxt = f"{1000 * p[1]:.0f}/{1000 * p[0]:.0f}/{p[2]}" if p else ""
@@ -759,9 +758,7 @@ def render(report: dict[str, Any]) -> str:
         f"(open loop; • = all {n} seeds, digit = that many, _ = none)",
     ]
     for mode in ("basic", "adaptive", "constant", "momentum"):
-        for name, row in scen.items():
-            if row["table"] != "1-2":
-                continue
+        for name, row in table12.items():
             paper = PAPER["table2"].get(name)
             ptxt = ""
             if paper and mode in ("basic", "adaptive"):
@@ -770,9 +767,7 @@ def render(report: dict[str, Any]) -> str:
                 f"  {mode:9s} {name:28s} {_axes(row['methods'][mode]['axes_100ms'], n)}   {ptxt}"
             )
     lines += ["", "Tables 3–4 analogue (materials, top→bottom NR): detection ms, axes in 100 ms"]
-    for name, row in scen.items():
-        if row["table"] != "3-4":
-            continue
+    for name, row in {k: r for k, r in scen.items() if r["table"] == "3-4"}.items():
         pa = PAPER["table3"].get(name)
         pax = PAPER["table4"].get(name, "")
         for mode in ("basic", "adaptive"):

@@ -172,20 +172,14 @@ def robot(run: Run, loops: int) -> Iterator[tuple[int, float, int]]:
 
 
 def contacts(run: Run, loops: int) -> list[tuple[float, float]]:
-    """[onset, end] of each contact, in bench time."""
-    span = run.t[-1] + run.period
-    out = []
-    inside = False
-    for loop in range(loops):
-        for i, t in enumerate(run.t):
-            c = run.contact[i]
-            if c and not inside:
-                out.append([loop * span + t, loop * span + t])
-            if c:
-                out[-1][1] = loop * span + t
-            inside = c
-        inside = False
-    return [(a, b) for a, b in out]
+    """[onset, end] of each contact, in bench time (a contact does not run on into the next
+    loop)."""
+    out: list[tuple[float, float]] = []
+    for _, t, i in robot(run, loops):
+        if run.contact[i]:
+            going_on = i > 0 and run.contact[i - 1]
+            out.append((out.pop()[0] if going_on else t, t))
+    return out
 
 
 def fuzz_run(kind: str | None, loops: int, rate: float = RATE, seed: int = 1) -> dict[str, Any]:

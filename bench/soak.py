@@ -598,6 +598,7 @@ def store_round_trip(state: DetectorState) -> DetectorState:
 
 RESTART_DETECTORS = ("restored", "basic", "relearned")
 RESTART_CONSTANTS = ("const_warm+0", "const_warm+15", "const_cold+0", "const_cold+15")
+RESTART_METHODS = RESTART_DETECTORS + RESTART_CONSTANTS
 
 
 def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
@@ -718,10 +719,6 @@ def run_restart(spec: RestartSpec, params: DetectorParams) -> dict[str, Any]:
     }
 
 
-def restart_methods() -> tuple[str, ...]:
-    return RESTART_DETECTORS + RESTART_CONSTANTS
-
-
 def _margin_rows(run: dict[str, Any], method: str) -> list[list[float]]:
     """Phase B's per-interval, per-joint closest approach of one method (detector or constant)."""
     b = run["phase_b"]["methods"][method]
@@ -739,7 +736,7 @@ def _closest(run: dict[str, Any], method: str) -> tuple[list[float], list[float]
 def restart_summary_table(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Per method: false stops per run and in total, and the closest approach per joint."""
     table: dict[str, Any] = {}
-    for m in restart_methods():
+    for m in RESTART_METHODS:
         per_run = {r["spec"]["run_id"]: r["phase_b"]["methods"][m]["false_stops"] for r in runs}
         tested = {r["spec"]["run_id"]: [row for row in _margin_rows(r, m) if row] for r in runs}
         first = [
@@ -782,7 +779,7 @@ def plot_restart(result: dict[str, Any], png: Path) -> None:
         "const_cold+15": ("0.6", ":", 1.1),
     }
     for ax, run in zip(axes.flat, runs, strict=False):
-        for m in restart_methods():
+        for m in RESTART_METHODS:
             t, y = _closest(run, m)
             c, ls, lw = style[m]
             n_stops = run["phase_b"]["methods"][m]["false_stops"]
