@@ -438,18 +438,11 @@ def score_baseline(
 
 
 def closed_loop_job(job: tuple[RunSpec, int, Plan, bool]) -> dict[str, Any]:
+    """Re-simulate with the stop requested at the trip sample, as an online monitor would."""
     spec, k, plan, cache = job
-    return closed_loop(spec, simulate(spec, cache), k, plan, cache)
-
-
-def closed_loop(
-    spec: RunSpec, data: RunData, trip_sample: int, plan: Plan, cache: bool
-) -> dict[str, Any]:
-    """Re-simulate with the stop requested at ``trip_sample``, as an online monitor would."""
-    path = CACHE_DIR / f"{spec.key()}-stop{trip_sample}-{plan.after_stop_s}.json"
-    out: dict[str, Any] = cached_json(
-        path, lambda: _closed_loop(spec, data, trip_sample, plan), cache
-    )
+    data = simulate(spec, cache)
+    path = CACHE_DIR / f"{spec.key()}-stop{k}-{plan.after_stop_s}.json"
+    out: dict[str, Any] = cached_json(path, lambda: _closed_loop(spec, data, k, plan), cache)
     return out
 
 
