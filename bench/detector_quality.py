@@ -114,16 +114,12 @@ def evaluate(params: DetectorParams, rates: tuple[float, ...], seeds: int, peaks
         # Totals over all phases, and paired comparisons on the collisions both methods catch.
         # const_delays is ordered by (phase, peak), coll by job order: align by sorting the same way
         order = sorted(coll, key=lambda r: (PHASES.index(r["phase"]), peaks.index(r["peak"])))
-        basic = [d for r in order for d in r["basic"]["delays"]]
-        adaptive = [d for r in order for d in r["adaptive"]["delays"]]
-        constant = [d for ph in PHASES for pk in peaks for d in const_delays[(ph, pk)]]
-        rate_rep["totals"] = {m: _summ(v) for m, v in
-                              (("basic", basic), ("adaptive", adaptive), ("constant", constant))}
+        delays = {m: [d for r in order for d in r[m]["delays"]] for m in ("basic", "adaptive")}
+        delays["constant"] = [d for ph in PHASES for pk in peaks for d in const_delays[(ph, pk)]]
+        rate_rep["totals"] = {m: _summ(v) for m, v in delays.items()}
         rate_rep["paired_ms"] = {
-            name: _paired(a, b)
-            for name, a, b in (("adaptive-constant", adaptive, constant),
-                               ("basic-constant", basic, constant),
-                               ("adaptive-basic", adaptive, basic))
+            f"{a}-{b}": _paired(delays[a], delays[b])
+            for a, b in (("adaptive", "constant"), ("basic", "constant"), ("adaptive", "basic"))
         }
         rate_rep["fa_examples"] = [
             (r["seed"], r["adaptive"]["fa_times"], r["basic"]["fa_times"])
