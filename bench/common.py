@@ -90,6 +90,11 @@ def simulation_parser(module: str, doc: str | None, out: Path) -> argparse.Argum
     return parser
 
 
+def named(path: Path, arm: str) -> Path:
+    """A result or figure path: the ns12 files keep their names, another arm's carry its name."""
+    return path if arm == "ns12" else path.with_name(f"{path.stem}-{arm}{path.suffix}")
+
+
 def parse_set(items: Sequence[str]) -> dict[str, Any]:
     """``--set KEY=VALUE`` pairs; VALUE is read as YAML (numbers, lists, true/false, null)."""
     import yaml

@@ -53,7 +53,7 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines import momentum
-from bench.common import ROOT, cached_json, fan_out, git_commit, machine, new_figure
+from bench.common import ROOT, cached_json, fan_out, git_commit, machine, named, new_figure
 from vcs_edge.detector import DEFAULT, BatchResult, Detector, DetectorParams
 
 CACHE_DIR = ROOT / "bench" / ".cache" / "detection"
@@ -862,7 +862,7 @@ def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -
         joints=[1, 2, 3],
         title=f"Fig. 11 analogue: {name11} without the box, seed {free_seed}",
     )
-    out.append(_save(fig, img_dir / _image("bench-fig11-learning", plan)))
+    out.append(_save(fig, named(img_dir / "bench-fig11-learning.png", plan.arm)))
 
     # Fig. 14: joint 2 through the adaptation phase up to the collision and its trip
     name14 = "paper-top-bottom-eos" if "paper-top-bottom-eos" in plan.scenarios else plan.table1[0]
@@ -883,16 +883,11 @@ def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -
         marks={"first contact": float(data.first_contact_t or math.nan)},
         title=f"Fig. 14 analogue: {name14}, seed {seed}, joint 2",
     )
-    out.append(_save(fig, img_dir / _image("bench-fig14-adaptation", plan)))
+    out.append(_save(fig, named(img_dir / "bench-fig14-adaptation.png", plan.arm)))
 
     out.append(_plot_materials(report, plan, img_dir, cache))
     out.append(_plot_bars(report, plan, img_dir))
     return out
-
-
-def _image(stem: str, plan: Plan) -> str:
-    """PNG name: the ns12 figures keep their names, another arm's carry its name."""
-    return f"{stem}.png" if plan.arm == "ns12" else f"{stem}-{plan.arm}.png"
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -934,7 +929,7 @@ def _plot_materials(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bo
     fig.suptitle(
         f"Fig. 15 analogue: current during the contact, top→bottom NR, seed {seed}", fontsize=10
     )
-    return _save(fig, img_dir / _image("bench-fig15-materials", plan))
+    return _save(fig, named(img_dir / "bench-fig15-materials.png", plan.arm))
 
 
 def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
@@ -979,7 +974,7 @@ def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
         f"of {n} seed{'s' if n > 1 else ''}",
         fontsize=10,
     )
-    return _save(fig, img_dir / _image("bench-detection-times", plan))
+    return _save(fig, named(img_dir / "bench-detection-times.png", plan.arm))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1031,7 +1026,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.fixed_model:
         plan = replace(plan, vary_model=False)
     out_dir = Path(tempfile.mkdtemp(prefix="vcs-detection-")) if args.quick else None
-    results = RESULTS if plan.arm == "ns12" else RESULTS.with_name(f"detection-{plan.arm}.json")
+    results = named(RESULTS, plan.arm)
     json_path = args.json or (out_dir / results.name if out_dir else results)
     img_dir = args.img_dir or (out_dir if out_dir else IMG_DIR)
     cache = not args.no_cache

@@ -59,13 +59,10 @@ class Log:
 
 
 def load_real(path: Path) -> Log:
-    data = np.genfromtxt(path, delimiter=",", names=True)
-    cols = data.dtype.names or ()
-    i = np.stack([data[f"i_{j}"] for j in range(1, N_JOINTS + 1)], axis=1)
-    idm = np.stack([data[f"idm_{j}"] for j in range(1, N_JOINTS + 1)], axis=1)
-    if "t" not in cols:
-        raise SystemExit(f"{path}: no t column")
-    return Log(f"real {path.name}", np.asarray(data["t"], dtype=float), i, idm)
+    """A real log, parsed by replay's own reader (as ``bench.real`` reads it)."""
+    from bench.real import read_arrays
+
+    return Log(f"real {path.name}", *read_arrays(path))
 
 
 def simulate(rate_hz: float, program_seed: int, seed: int = 0) -> Log:

@@ -64,6 +64,7 @@ from typing import Any
 from bench.common import (
     command_line,
     fan_out,
+    named,
     pyplot,
     run_metadata,
     samples_with_request,
@@ -96,11 +97,6 @@ IMG_BIAS = Path("docs/img/soak-coll-bias.png")
 IMG_MARGIN = Path("docs/img/soak-margin.png")
 RESTART_OUT = Path("bench/results/soak-restart.json")
 IMG_RESTART = Path("docs/img/soak-restart.png")
-
-
-def named(path: Path, arm: str) -> Path:
-    """A result or figure path: the ns12 files keep their names, another arm's carry its name."""
-    return path if arm == "ns12" else path.with_name(f"{path.stem}-{arm}{path.suffix}")
 
 
 WARM_START_S = 4 * 3600.0
