@@ -90,6 +90,11 @@ def simulation_parser(module: str, doc: str | None, out: Path) -> argparse.Argum
     return parser
 
 
+def named(path: Path, arm: str) -> Path:
+    """A result or figure path: the ns12 files keep their names, another arm's carry its name."""
+    return path if arm == "ns12" else path.with_name(f"{path.stem}-{arm}{path.suffix}")
+
+
 def parse_set(items: Sequence[str]) -> dict[str, Any]:
     """``--set KEY=VALUE`` pairs; VALUE is read as YAML (numbers, lists, true/false, null)."""
     import yaml
@@ -122,6 +127,13 @@ def virtual_config(tmp: Path, channel: str) -> RobotConfig:
         state=replace(config.state, dir=tmp / "state"),
         events=replace(config.events, dir=tmp / "events"),
     )
+
+
+def virtual_bus(channel: str, **kwargs: Any) -> Any:
+    """A node on python-can's virtual bus ``channel`` (no ``~/can.conf`` read)."""
+    import can
+
+    return can.Bus(interface="virtual", channel=channel, ignore_config=True, **kwargs)
 
 
 def samples_with_request(

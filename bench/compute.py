@@ -55,17 +55,15 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from bench.common import git_commit, percentile
+from bench.common import ROOT, git_commit, percentile, virtual_bus, write_json
 from bench.detector_step import quiet_cli, step_rows, time_floor, time_step, write_csv
 from vcs_edge import _build
 
-ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "ns12.yaml"
-RESULTS = ROOT / "bench" / "results" / "compute.json"
 
 BITRATE = 1_000_000
 RCVBUF_FRAMES = 278  # classic frames in the default SO_RCVBUF (212,992 B; docs/testing.md)
@@ -107,12 +105,12 @@ REFERENCE_BASELINE = {
 # ------------------------------------------------------------------ metric helpers (tested)
 
 
-def spread(values: Sequence[float]) -> dict[str, float]:
-    """p50 (the median), p99 (nearest rank) and max."""
+def spread(values: Sequence[float], scale: float = 1.0) -> dict[str, float]:
+    """p50 (the median), p99 (nearest rank) and max, times ``scale``; and the count."""
     return {
-        "p50": statistics.median(values),
-        "p99": percentile(values, 0.99),
-        "max": max(values),
+        "p50": statistics.median(values) * scale,
+        "p99": percentile(values, 0.99) * scale,
+        "max": max(values) * scale,
         "n": float(len(values)),
     }
 
@@ -261,8 +259,9 @@ class Report:
     figures: list[Figure] = field(default_factory=list)
     details: dict[str, Any] = field(default_factory=dict)
 
-    def add(self, fig: Figure) -> None:
-        self.figures.append(fig.finish())
+    def add(self, *args: Any, **kwargs: Any) -> None:
+        """A figure (``Figure``'s arguments), finished."""
+        self.figures.append(Figure(*args, **kwargs).finish())
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -338,12 +337,10 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
             pure = _pure_step_us(nj, duration_s, repeats)
             report.details[f"detector_{nj}j_pure_python"] = {"step_us": pure}
             report.add(
-                Figure(
-                    f"detector_step_{nj}j_pure_us",
-                    f"detector step, {nj} joints, pure-Python build", "µs", pure, step,
-                    "the compiled build (mypyc), this run",
-                    note="the ratio is the compiled build's speed-up",
-                )
+                f"detector_step_{nj}j_pure_us",
+                f"detector step, {nj} joints, pure-Python build", "µs", pure, step,
+                "the compiled build (mypyc), this run",
+                note="the ratio is the compiled build's speed-up",
             )
         report.details[f"detector_{nj}j"] = {
             "step_us": step,
@@ -353,10 +350,8 @@ def section_detector(report: Report, duration_s: float, repeats: int) -> None:
             "share_of_1khz_budget": step / BUDGET_US,
         }
         report.add(
-            Figure(
-                f"detector_step_{nj}j_us", f"detector step, {nj} joints", "µs", step, floor,
-                "bare loop, same floats", note=f"{step / BUDGET_US:.1%} of the 1 kHz budget",
-            )
+            f"detector_step_{nj}j_us", f"detector step, {nj} joints", "µs", step, floor,
+            "bare loop, same floats", note=f"{step / BUDGET_US:.1%} of the 1 kHz budget",
         )
 
 
@@ -375,25 +370,16 @@ def write_candump(path: Path, duration_s: float) -> int:
 
     codec = load_config(CONFIG).codec()
     run = _synthetic(duration_s, seed=5)
-    n = 0
+    columns = (run.t, run.measured, run.feedforward, run.cycle_start)
     with path.open("w") as f:
-        for k, (t, i, m, c) in enumerate(
-            zip(
-                run.t.tolist(),
-                run.measured.tolist(),
-                run.feedforward.tolist(),
-                run.cycle_start.tolist(),
-                strict=True,
-            )
-        ):
+        for k, (t, i, m, c) in enumerate(zip(*(a.tolist() for a in columns), strict=True)):
             for s, msg in enumerate(codec.encode_cycle(i, m, counter=k, cycle_start=bool(c))):
                 # Frames of a cycle 50 µs apart on the bus, as a candump would stamp them.
                 f.write(
                     f"({t + s * 5e-5:.6f}) vcan0 {msg.arbitration_id:03X}#"
                     f"{msg.data.hex().upper()}\n"
                 )
-            n += 1
-    return n
+    return len(run.t)
 
 
 def timed_side_by_side(fns: Sequence[Callable[[], object]], repeats: int) -> list[list[float]]:
@@ -415,6 +401,16 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
     import can
     import numpy as np
 
+    def against(
+        args: list[str], baseline: Callable[[], object], data_s: float
+    ) -> tuple[list[float], list[float], float, float]:
+        """``vcs-edge replay ARGS --json`` and ``baseline``, timed side by side: their wall
+        times and their multiples of real time."""
+        cli = quiet_cli(["replay", *args, "--json"])
+        replay, base = timed_side_by_side([cli, baseline], repeats)
+        x = realtime_multiple(data_s, statistics.median(replay))
+        return replay, base, x, realtime_multiple(data_s, statistics.median(base))
+
     with tempfile.TemporaryDirectory(prefix="compute_") as tmp:
         csv_path = Path(tmp) / "run.csv"
         samples = write_csv(csv_path, duration_s)
@@ -424,11 +420,7 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
         def numpy_read() -> None:
             np.loadtxt(csv_path, delimiter=",", skiprows=1, usecols=cols, comments=None)
 
-        replay, base = timed_side_by_side(
-            [quiet_cli(["replay", str(csv_path), "--json"]), numpy_read], repeats
-        )
-        x = realtime_multiple(data_s, statistics.median(replay))
-        bx = realtime_multiple(data_s, statistics.median(base))
+        replay, base, x, bx = against([str(csv_path)], numpy_read, data_s)
         report.details["replay_csv"] = {
             "samples": samples,
             "data_s": data_s,
@@ -436,18 +428,14 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
             "numpy_wall_s": base,
         }
         report.add(
-            Figure(
-                "replay_csv_x_realtime", "CSV replay (1 kHz × 6 j)", "× real time", x, bx,
-                "numpy.loadtxt alone",
-            )
+            "replay_csv_x_realtime", "CSV replay (1 kHz × 6 j)", "× real time", x, bx,
+            "numpy.loadtxt alone",
         )
         rows = step_rows(6, duration_s)
         floor = statistics.median(time_floor(rows, 6) for _ in range(max(repeats, 3)))
         report.add(
-            Figure(
-                "replay_csv_us_per_sample", "CSV replay, per sample (parse + detect)", "µs",
-                statistics.median(replay) / samples * 1e6, floor, "bare loop, same floats",
-            )
+            "replay_csv_us_per_sample", "CSV replay, per sample (parse + detect)", "µs",
+            statistics.median(replay) / samples * 1e6, floor, "bare loop, same floats",
         )
 
         log_path = Path(tmp) / "run.log"
@@ -460,15 +448,8 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
             for _ in can.LogReader(str(log_path)):
                 pass
 
-        replay, base = timed_side_by_side(
-            [
-                quiet_cli(["replay", str(log_path), "--config", str(CONFIG), "--json"]),
-                reader_alone,
-            ],
-            repeats,
-        )
-        x = realtime_multiple(data_s, statistics.median(replay))
-        bx = realtime_multiple(data_s, statistics.median(base))
+        log_args = [str(log_path), "--config", str(CONFIG)]
+        replay, base, x, bx = against(log_args, reader_alone, data_s)
         report.details["replay_candump"] = {
             "cycles": cycles,
             "frames": cycles * FRAMES_PER_CYCLE,
@@ -478,10 +459,8 @@ def section_replay(report: Report, duration_s: float, repeats: int) -> None:
             "log_reader_wall_s": base,
         }
         report.add(
-            Figure(
-                "replay_candump_x_realtime", "candump replay (1 kHz × 6 j, 4 frames)",
-                "× real time", x, bx, "can.LogReader alone",
-            )
+            "replay_candump_x_realtime", "candump replay (1 kHz × 6 j, 4 frames)",
+            "× real time", x, bx, "can.LogReader alone",
         )
 
 
@@ -501,34 +480,24 @@ def section_latency(report: Report, trials: int, echo_n: int, cpu_s: float) -> N
         share, cycles = cpu.loop, cpu.cycles
     finally:
         logging.disable(logging.NOTSET)
-    d, e, c = spread(lat), spread(echo), spread(lat_cpu)
-    report.details["latency_virtual"] = {
-        "daemon_us": {k: v * 1e6 if k != "n" else v for k, v in d.items()},
-        "daemon_thread_cpu_us": {k: v * 1e6 if k != "n" else v for k, v in c.items()},
-        "echo_us": {k: v * 1e6 if k != "n" else v for k, v in e.items()},
-    }
+    d, e, c = spread(lat, 1e6), spread(echo, 1e6), spread(lat_cpu, 1e6)
+    report.details["latency_virtual"] = {"daemon_us": d, "daemon_thread_cpu_us": c, "echo_us": e}
     for q in ("p50", "p99", "max"):
         report.add(
-            Figure(
-                f"latency_virtual_{q}_us", f"stop latency, virtual bus, {q}", "µs", d[q] * 1e6,
-                e[q] * 1e6, f"python-can echo {q}",
-                note=f"{len(lat)} collisions" if q == "p50" else "",
-            )
+            f"latency_virtual_{q}_us", f"stop latency, virtual bus, {q}", "µs", d[q], e[q],
+            f"python-can echo {q}",
+            note=f"{len(lat)} collisions" if q == "p50" else "",
         )
     for q in ("p50", "p99"):
         report.add(
-            Figure(
-                f"latency_virtual_cpu_{q}_us", f"stop path, loop-thread CPU time, {q}", "µs",
-                c[q] * 1e6, e[q] * 1e6, f"python-can echo {q}, wall",
-                note="wall minus this = waiting (preemption, GIL)" if q == "p99" else "",
-            )
+            f"latency_virtual_cpu_{q}_us", f"stop path, loop-thread CPU time, {q}", "µs", c[q],
+            e[q], f"python-can echo {q}, wall",
+            note="wall minus this = waiting (preemption, GIL)" if q == "p99" else "",
         )
     report.details["cpu_share_1khz"] = {"share": share, "cycles": cycles, "seconds": cpu_s}
     report.add(
-        Figure(
-            "cpu_share_1khz_pct", "CPU, 1 kHz × 6 j (daemon_latency.cpu_breakdown)", "% of a core",
-            share * 100, None, "", note="loop thread, 4,000 frames/s",
-        )
+        "cpu_share_1khz_pct", "CPU, 1 kHz × 6 j (daemon_latency.cpu_breakdown)", "% of a core",
+        share * 100, None, "", note="loop thread, 4,000 frames/s",
     )
 
 
@@ -626,20 +595,17 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
         if mode == "daemon":
             import logging
 
+            from bench.daemon_latency import latency_config
             from vcs_edge.daemon import DaemonLoop
 
             logging.disable(logging.WARNING)  # a lost sample must not cost log I/O
-            config = _worker_config(Path(tmp), channel)
+            # the latency bench's robot: its 1 s input timeout makes a scheduling stall of the
+            # producer no input-loss fault (a real loss shows as dropped frames)
+            config = latency_config(Path(tmp), channel)
             frames = _daemon_frames(TEMPLATE_CYCLES)
 
             def factory(cfg: Any, filters: list[Any]) -> can.BusABC:
-                bus = can.Bus(
-                    interface="virtual",
-                    channel=channel,
-                    ignore_config=True,
-                    can_filters=filters,
-                    rx_queue_size=bound,
-                )
+                bus = virtual_bus(channel, can_filters=filters, rx_queue_size=bound)
                 buses.append(bus)
                 ready.set()
                 return bus
@@ -657,9 +623,7 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
             halt = threading.Event()
 
             def bare() -> None:
-                bus = can.Bus(
-                    interface="virtual", channel=channel, ignore_config=True, rx_queue_size=bound
-                )
+                bus = virtual_bus(channel, rx_queue_size=bound)
                 buses.append(bus)
                 ready.set()
                 while not halt.is_set():
@@ -704,6 +668,8 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
         cpu = time.clock_gettime(clock) - cpu0
         rss_peak = max(rss_peak, read_rss())
         got = received_now()
+        drained = got >= expected
+        tally = InputTally(cycles, producer.sent, producer.dropped, got, None, drained=drained)
         if mode == "daemon":
             pipe = loop.daemon.pipeline
             stats = pipe.pairer.stats()
@@ -714,20 +680,10 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
                 "rejected_frames": pipe.rejected_total,
                 "pairing": asdict(stats),
             }
-            tally = InputTally(
-                cycles_sent=cycles,
-                frames_sent=producer.sent,
-                frames_dropped=producer.dropped,
-                frames_received=got,
-                samples=stats.samples,
-                incomplete=stats.incomplete,
-                missed=stats.missed,
-                faults=sum(v for k, v in counts.items() if k.startswith("fault_")),
-                drained=got >= expected,
-            )
-        else:
-            tally = InputTally(
-                cycles, producer.sent, producer.dropped, got, None, drained=got >= expected
+            faults = sum(v for k, v in counts.items() if k.startswith("fault_"))
+            tally = replace(
+                tally, samples=stats.samples, incomplete=stats.incomplete, missed=stats.missed,
+                faults=faults,
             )
         stop()
         runner.join(30)
@@ -752,15 +708,6 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
         "rss_hwm": read_rss("VmHWM"),
         **state,
     }
-
-
-def _worker_config(tmp: Path, channel: str) -> Any:
-    """The daemon latency bench's robot config (ns12, virtual bus, a 1 s input timeout so that
-    a scheduling stall of the producer is not an input-loss fault; a real loss shows as dropped
-    frames)."""
-    from bench.daemon_latency import latency_config
-
-    return latency_config(tmp, channel)
 
 
 # ------------------------------------------------------------------ sustained input: search
@@ -847,6 +794,12 @@ def _cpu_per_frame_us(t: dict[str, Any]) -> float:
     return float(t["cpu_s"]) / max(1, int(t["tally"]["frames_received"])) * 1e6
 
 
+SEARCH_FIELDS = (
+    "rate", "ok", "lost_samples", "cpu_share", "rss_peak", "max_backlog", "load", "tally",
+)
+"""What the report keeps of each trial of the max-rate search."""
+
+
 def section_sustained(report: Report, seconds: float, quick: bool) -> None:
     saturated = frame_limit(BITRATE)
     worst = frame_limit(BITRATE, worst_case=True)
@@ -898,113 +851,80 @@ def section_sustained(report: Report, seconds: float, quick: bool) -> None:
         "limit_nominal_frames_per_s": saturated,
         "limit_worst_stuffing_frames_per_s": worst,
         "points": points,
-        "search": [
-            {
-                k: t[k]
-                for k in (
-                    "rate",
-                    "ok",
-                    "lost_samples",
-                    "cpu_share",
-                    "rss_peak",
-                    "max_backlog",
-                    "load",
-                    "tally",
-                )
-            }
-            for t in trials
-        ],
+        "search": [{k: t[k] for k in SEARCH_FIELDS} for t in trials],
         "max_rate": best,
     }
     mb = 1 / 2**20
     if best is None:
         report.add(
-            Figure(
-                "sustained_max_frames_per_s", "sustained input, no sample lost", "frames/s", 0.0,
-                saturated, "1 Mbit/s limit, nominal", note="no tried rate passed",
-            )
+            "sustained_max_frames_per_s", "sustained input, no sample lost", "frames/s", 0.0,
+            saturated, "1 Mbit/s limit, nominal", note="no tried rate passed",
         )
     else:
         at = max((t for t in trials if t["ok"] and t["rate"] == best), key=lambda t: t["rate"])
         bare = trial("bare", best, seconds)
         points["max_rate_daemon"], points["max_rate_bare"] = at, bare
         report.add(
-            Figure(
-                "sustained_max_frames_per_s",
-                "sustained input, no sample lost",
-                "frames/s",
-                best,
-                saturated,
-                "1 Mbit/s limit, nominal",
-                note=f"{best / worst:.2f} × the worst-case-stuffing limit "
-                f"{worst:,.0f}/s; resolution {'2×' if quick else '8 %'}",
-            )
+            "sustained_max_frames_per_s",
+            "sustained input, no sample lost",
+            "frames/s",
+            best,
+            saturated,
+            "1 Mbit/s limit, nominal",
+            note=f"{best / worst:.2f} × the worst-case-stuffing limit "
+            f"{worst:,.0f}/s; resolution {'2×' if quick else '8 %'}",
         )
         report.add(
-            Figure(
-                "cpu_share_max_rate_pct", "CPU at the max sustained rate", "% of a core",
-                at["cpu_share"] * 100, bare["cpu_share"] * 100, "bare python-can recv loop",
-            )
+            "cpu_share_max_rate_pct", "CPU at the max sustained rate", "% of a core",
+            at["cpu_share"] * 100, bare["cpu_share"] * 100, "bare python-can recv loop",
         )
         report.add(
-            Figure(
-                "rss_max_rate_mb", "RSS at the max sustained rate", "MB", at["rss_peak"] * mb,
-                bare["rss_peak"] * mb, "bare python-can recv process",
-            )
+            "rss_max_rate_mb", "RSS at the max sustained rate", "MB", at["rss_peak"] * mb,
+            bare["rss_peak"] * mb, "bare python-can recv process",
         )
     report.add(
-        Figure(
-            "cpu_share_saturated_bus_pct",
-            "CPU on a saturated 1 Mbit/s bus",
-            "% of a core",
-            sat["cpu_share"] * 100,
-            sat_bare["cpu_share"] * 100,
-            "bare python-can recv loop",
-            note=f"{saturated:,.0f} frames/s, {'no sample lost' if sat_ok else 'SAMPLES LOST'}; "
-            f"median of {len(runs['daemon'])} trials each, alternated",
-        )
+        "cpu_share_saturated_bus_pct",
+        "CPU on a saturated 1 Mbit/s bus",
+        "% of a core",
+        sat["cpu_share"] * 100,
+        sat_bare["cpu_share"] * 100,
+        "bare python-can recv loop",
+        note=f"{saturated:,.0f} frames/s, {'no sample lost' if sat_ok else 'SAMPLES LOST'}; "
+        f"median of {len(runs['daemon'])} trials each, alternated",
     )
     per_frame = _cpu_per_frame_us(sat)
     report.add(
-        Figure(
-            "cpu_per_frame_saturated_bus_us",
-            "loop-thread CPU per frame, saturated bus",
-            "µs",
-            per_frame,
-            _cpu_per_frame_us(sat_bare),
-            "bare python-can recv loop",
-            note=f"one core would take ~{1e6 / per_frame:,.0f} frames/s "
-            f"({1e6 / per_frame / saturated:.2f} × the bus)",
-        )
+        "cpu_per_frame_saturated_bus_us",
+        "loop-thread CPU per frame, saturated bus",
+        "µs",
+        per_frame,
+        _cpu_per_frame_us(sat_bare),
+        "bare python-can recv loop",
+        note=f"one core would take ~{1e6 / per_frame:,.0f} frames/s "
+        f"({1e6 / per_frame / saturated:.2f} × the bus)",
     )
     report.add(
-        Figure(
-            "rss_saturated_bus_mb", "RSS on a saturated 1 Mbit/s bus", "MB", sat["rss_peak"] * mb,
-            sat_bare["rss_peak"] * mb, "bare python-can recv process",
-        )
+        "rss_saturated_bus_mb", "RSS on a saturated 1 Mbit/s bus", "MB", sat["rss_peak"] * mb,
+        sat_bare["rss_peak"] * mb, "bare python-can recv process",
     )
     if "1khz_daemon" in points:
         d, b = points["1khz_daemon"], points["1khz_bare"]
         report.add(
-            Figure(
-                "cpu_share_1khz_harness_pct", "CPU, 1 kHz × 6 j (this harness)", "% of a core",
-                d["cpu_share"] * 100, b["cpu_share"] * 100, "bare python-can recv loop",
-                note="no sample lost" if d["ok"] else "SAMPLES LOST",
-            )
+            "cpu_share_1khz_harness_pct", "CPU, 1 kHz × 6 j (this harness)", "% of a core",
+            d["cpu_share"] * 100, b["cpu_share"] * 100, "bare python-can recv loop",
+            note="no sample lost" if d["ok"] else "SAMPLES LOST",
         )
     if big and big["max_rate"] is not None:
         at_big = next(t for t in big["search"] if t["ok"] and t["rate"] == big["max_rate"])
         report.add(
-            Figure(
-                "sustained_max_big_rcvbuf_frames_per_s",
-                "sustained input, 1 MiB receive buffer",
-                "frames/s",
-                big["max_rate"],
-                saturated,
-                "1 Mbit/s limit, nominal",
-                note=f"2,731-frame buffer (SO_RCVBUFFORCE); CPU {at_big['cpu_share']:.0%}, "
-                "resolution 15 %, at most 6 trials",
-            )
+            "sustained_max_big_rcvbuf_frames_per_s",
+            "sustained input, 1 MiB receive buffer",
+            "frames/s",
+            big["max_rate"],
+            saturated,
+            "1 Mbit/s limit, nominal",
+            note=f"2,731-frame buffer (SO_RCVBUFFORCE); CPU {at_big['cpu_share']:.0%}, "
+            "resolution 15 %, at most 6 trials",
         )
 
 
@@ -1058,17 +978,13 @@ def section_hil(report: Report, run_guest: bool) -> None:
         source += ": its guest run printed no latency, see details)" if attempt else "; --hil)"
     report.details["hil"] = {"source": source, "guest_run": attempt, **hil}
     report.add(
-        Figure(
-            "hil_quiet_over_echo", "HIL stop latency, quiet vcan", "× echo", hil["quiet_over_echo"],
-            None, "ratio to the can-utils echo time", ratio=hil["quiet_over_echo"], note=source,
-        )
+        "hil_quiet_over_echo", "HIL stop latency, quiet vcan", "× echo", hil["quiet_over_echo"],
+        None, "ratio to the can-utils echo time", ratio=hil["quiet_over_echo"], note=source,
     )
     report.add(
-        Figure(
-            "hil_loaded_over_echo", "HIL stop latency, loaded vcan", "× echo",
-            hil["loaded_over_echo"], None, "ratio to the can-utils echo time",
-            ratio=hil["loaded_over_echo"], note=f"{hil['loaded_over_quiet']:.1f} × the quiet bus",
-        )
+        "hil_loaded_over_echo", "HIL stop latency, loaded vcan", "× echo",
+        hil["loaded_over_echo"], None, "ratio to the can-utils echo time",
+        ratio=hil["loaded_over_echo"], note=f"{hil['loaded_over_quiet']:.1f} × the quiet bus",
     )
 
 
@@ -1092,20 +1008,18 @@ def run(quick: bool, sections: Iterable[str], hil: bool) -> Report:
         "section_load": {},
         "section_seconds": {},
     }
+    run_section: dict[str, Callable[[], None]] = {
+        "detector": lambda: section_detector(report, 2.0 if quick else 20.0, 3 if quick else 7),
+        "replay": lambda: section_replay(report, 2.0 if quick else 20.0, 3 if quick else 5),
+        "latency": lambda: section_latency(
+            report, 10 if quick else 200, 2000 if quick else 10000, 0.6 if quick else 10.0
+        ),
+        "sustained": lambda: section_sustained(report, 0.6 if quick else 5.0, quick),
+        "hil": lambda: section_hil(report, hil),
+    }
     for name in sections:
         t0 = time.perf_counter()
-        if name == "detector":
-            section_detector(report, 2.0 if quick else 20.0, 3 if quick else 7)
-        elif name == "replay":
-            section_replay(report, 2.0 if quick else 20.0, 3 if quick else 5)
-        elif name == "latency":
-            section_latency(
-                report, 10 if quick else 200, 2000 if quick else 10000, 0.6 if quick else 10.0
-            )
-        elif name == "sustained":
-            section_sustained(report, 0.6 if quick else 5.0, quick)
-        elif name == "hil":
-            section_hil(report, hil)
+        run_section[name]()
         report.meta["section_seconds"][name] = round(time.perf_counter() - t0, 1)
         report.meta["section_load"][name] = _load()
     report.meta["load_end"] = _load()
@@ -1156,8 +1070,7 @@ def main(argv: list[str] | None = None) -> int:
     missed = [f.label for f in report.figures if f.met is False]
     print("targets missed: " + (", ".join(missed) if missed else "none"))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report.as_json(), indent=1) + "\n")
+        write_json(Path(args.json), report.as_json())
     if args.md:
         Path(args.md).write_text(markdown(report))
     return 0

@@ -1,9 +1,8 @@
 """Detection quality on the simulator: the paper's Tables 1–4 and the model-based baselines.
 
     python -m bench.detection [--quick] [--robot ARM] [--seeds N] [--rate HZ] [--workers N]
-                              [--json PATH]
-                              [--img-dir DIR] [--cache-dir DIR] [--no-cache] [--no-plots]
-                              [--no-closed-loop] [--fixed-model]
+                              [--json PATH] [--img-dir DIR] [--no-cache] [--no-plots]
+                              [--fixed-model]
 
 Every collision scenario (Table 1: top→bottom and left→right at EOS and NR; Tables 3–4: the
 materials) is simulated once per seed **open-loop** (the robot never stops) and cached; every
@@ -54,10 +53,9 @@ import numpy as np
 
 from bench import metrics
 from bench.baselines import momentum
-from bench.common import cached_json, fan_out, git_commit, machine, new_figure
+from bench.common import ROOT, cached_json, fan_out, git_commit, machine, named, new_figure
 from vcs_edge.detector import DEFAULT, BatchResult, Detector, DetectorParams
 
-ROOT = Path(__file__).resolve().parent.parent
 CACHE_DIR = ROOT / "bench" / ".cache" / "detection"
 RESULTS = ROOT / "bench" / "results" / "detection.json"
 IMG_DIR = ROOT / "docs" / "img"
@@ -242,10 +240,11 @@ def simulate(spec: RunSpec, cache: bool = True) -> RunData:
     path = CACHE_DIR / f"{spec.key()}.npz"
     if cache and path.is_file():
         with np.load(path) as z:
+            fc_t, fc_k = float(z["first_contact_t"]), int(z["first_contact_sample"])
             return RunData(
                 **{k: z[k] for k in ARRAYS},
-                first_contact_t=_none_if_nan(float(z["first_contact_t"])),
-                first_contact_sample=_none_if_neg(int(z["first_contact_sample"])),
+                first_contact_t=None if math.isnan(fc_t) else fc_t,
+                first_contact_sample=None if fc_k < 0 else fc_k,
                 peak_force=float(z["peak_force"]),
                 idm_check_a=float(z["idm_check_a"]),
             )
@@ -287,14 +286,6 @@ def _idm_check(sim: Any, rows: Sequence[Any]) -> float:
     return momentum.check_against_feedforward(cm, ref.q[k], ref.qd[k], ref.qdd[k], idm)
 
 
-def _none_if_nan(x: float) -> float | None:
-    return None if math.isnan(x) else x
-
-
-def _none_if_neg(x: int) -> int | None:
-    return None if x < 0 else x
-
-
 # -- the methods on one run ----------------------------------------------------------------------
 
 
@@ -306,6 +297,11 @@ def run_detector(data: RunData, params: DetectorParams, adaptive: bool) -> Batch
         req[starts[0] if len(starts) else 0] = True
     det = Detector(data.measured.shape[1], params)
     return det.run_batch(data.t, data.measured, data.feedforward, req, data.cycle_start)
+
+
+def detector_modes(data: RunData, params: DetectorParams) -> dict[str, BatchResult]:
+    """The detector's basic and adaptive runs (their residue R is the same: one filter)."""
+    return {mode: run_detector(data, params, mode == "adaptive") for mode in ("basic", "adaptive")}
 
 
 def baseline_signals(
@@ -334,10 +330,8 @@ def evaluate_free(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
     t0 = time.perf_counter()
     data = simulate(spec, cache)
     out: dict[str, Any] = {"spec": asdict(spec), "key": spec.key(), "idm_check_a": data.idm_check_a}
-    residue = None
-    for mode in ("basic", "adaptive"):
-        res = run_detector(data, plan.params, mode == "adaptive")
-        residue = res.residue if residue is None else residue
+    runs = detector_modes(data, plan.params)
+    for mode, res in runs.items():
         fa = metrics.false_alarm_events(
             data.t, np.asarray(res.collision.any(axis=1), dtype=bool), plan.warmup_s
         )
@@ -351,7 +345,7 @@ def evaluate_free(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
         }
     out["peaks"] = {
         name: metrics.peak_after(data.t, sig, plan.warmup_s).tolist()
-        for name, sig in baseline_signals(spec, data, plan, residue).items()
+        for name, sig in baseline_signals(spec, data, plan, runs["basic"].residue).items()
     }
     out["seconds"] = float(data.t[-1] - plan.warmup_s)
     out["wall_s"] = time.perf_counter() - t0
@@ -383,10 +377,8 @@ def evaluate_collision(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
     k_end = min(len(data.t), k0 + round(plan.window_s * spec.rate_hz) + 2)
     out["t_seg"] = data.t[k0:k_end]
     out["force_seg"] = data.contact_force[k0:k_end]
-    residue = None
-    for mode in ("basic", "adaptive"):
-        res = run_detector(data, plan.params, mode == "adaptive")
-        residue = res.residue if residue is None else residue
+    runs = detector_modes(data, plan.params)
+    for mode, res in runs.items():
         out["methods"][mode] = score(
             data.t, res.collision, t_fc, k0, period, plan, data.contact_force
         )
@@ -395,7 +387,7 @@ def evaluate_collision(job: tuple[RunSpec, Plan, bool]) -> dict[str, Any]:
             "pre_peak": metrics.peak_after(data.t, sig, plan.warmup_s, stop=k0),
             "seg": sig[k0:k_end],
         }
-        for name, sig in baseline_signals(spec, data, plan, residue).items()
+        for name, sig in baseline_signals(spec, data, plan, runs["basic"].residue).items()
     }
     out["wall_s"] = time.perf_counter() - t0
     return out
@@ -446,18 +438,11 @@ def score_baseline(
 
 
 def closed_loop_job(job: tuple[RunSpec, int, Plan, bool]) -> dict[str, Any]:
+    """Re-simulate with the stop requested at the trip sample, as an online monitor would."""
     spec, k, plan, cache = job
-    return closed_loop(spec, simulate(spec, cache), k, plan, cache)
-
-
-def closed_loop(
-    spec: RunSpec, data: RunData, trip_sample: int, plan: Plan, cache: bool
-) -> dict[str, Any]:
-    """Re-simulate with the stop requested at ``trip_sample``, as an online monitor would."""
-    path = CACHE_DIR / f"{spec.key()}-stop{trip_sample}-{plan.after_stop_s}.json"
-    out: dict[str, Any] = cached_json(
-        path, lambda: _closed_loop(spec, data, trip_sample, plan), cache
-    )
+    data = simulate(spec, cache)
+    path = CACHE_DIR / f"{spec.key()}-stop{k}-{plan.after_stop_s}.json"
+    out: dict[str, Any] = cached_json(path, lambda: _closed_loop(spec, data, k, plan), cache)
     return out
 
 
@@ -542,17 +527,15 @@ def evaluate(plan: Plan, workers: int = 2, cache: bool = True) -> dict[str, Any]
         prog = robot_program(RunSpec(**run["spec"]))
         for nm in names:
             label = "momentum" if nm == _momentum_name(plan.k_o) else nm
-            run["methods"][label] = score_baseline(
-                run, nm, np.asarray(thresholds["all"][prog][nm]), plan
-            )
+            free_thr = np.asarray(thresholds["free"][prog][nm])
+            for variant, thr in (
+                (label, np.asarray(thresholds["all"][prog][nm])),
+                (f"{label}:free-tuned", free_thr),
+                (f"{label}:free+margin", (1.0 + FREE_MARGIN) * free_thr),
+            ):
+                run["methods"][variant] = score_baseline(run, nm, thr, plan)
             if nm == _momentum_name(plan.k_o):
                 run["methods"][nm] = run["methods"]["momentum"]
-            run["methods"][f"{label}:free-tuned"] = score_baseline(
-                run, nm, np.asarray(thresholds["free"][prog][nm]), plan
-            )
-            run["methods"][f"{label}:free+margin"] = score_baseline(
-                run, nm, (1.0 + FREE_MARGIN) * np.asarray(thresholds["free"][prog][nm]), plan
-            )
 
     # closed-loop re-runs: the stop requested at each headline method's trip
     if plan.closed_loop:
@@ -619,10 +602,8 @@ def aggregate(
             "collision_runs_before_contact": len(pre),
             "examples": pre[:5],
         }
-    fa["basic"]["fa_times"] = [r["basic"]["fa_times"] for r in free if r["basic"]["fa_times"]]
-    fa["adaptive"]["fa_times"] = [
-        r["adaptive"]["fa_times"] for r in free if r["adaptive"]["fa_times"]
-    ]
+    for mode in ("basic", "adaptive"):
+        fa[mode]["fa_times"] = [r[mode]["fa_times"] for r in free if r[mode]["fa_times"]]
 
     scen: dict[str, Any] = {}
     for name in plan.scenarios:
@@ -737,6 +718,11 @@ def _axes(counts: list[int], n: int) -> str:
     return " ".join("•" if c == n else ("_" if c == 0 else str(c)) for c in counts)
 
 
+def _paper_axes(bits: str) -> str:
+    """The paper's axes ("010000") in ``_axes``'s characters."""
+    return " ".join("•" if c == "1" else "_" for c in bits)
+
+
 def render(report: dict[str, Any]) -> str:
     meta = report["meta"]
     plan = meta["plan"]
@@ -751,9 +737,8 @@ def render(report: dict[str, Any]) -> str:
         f"  {'scenario':28s} {'basic':>22s} {'adaptive':>22s} {'reduction %':>18s}   paper b/a/red",
     ]
     scen = report["scenarios"]
-    for name, row in scen.items():
-        if row["table"] != "1-2":
-            continue
+    table12 = {name: row for name, row in scen.items() if row["table"] == "1-2"}
+    for name, row in table12.items():
         b, a = row["methods"]["basic"]["detection_ms"], row["methods"]["adaptive"]["detection_ms"]
         p = PAPER["table1"].get(name)
         ptxt = f"{1000 * p[1]:.0f}/{1000 * p[0]:.0f}/{p[2]}" if p else ""
@@ -766,27 +751,22 @@ def render(report: dict[str, Any]) -> str:
         f"(open loop; • = all {n} seeds, digit = that many, _ = none)",
     ]
     for mode in ("basic", "adaptive", "constant", "momentum"):
-        for name, row in scen.items():
-            if row["table"] != "1-2":
-                continue
+        for name, row in table12.items():
             paper = PAPER["table2"].get(name)
             ptxt = ""
             if paper and mode in ("basic", "adaptive"):
-                bits = paper[0 if mode == "basic" else 1]
-                ptxt = "paper " + " ".join("•" if c == "1" else "_" for c in bits)
+                ptxt = "paper " + _paper_axes(paper[0 if mode == "basic" else 1])
             lines.append(
                 f"  {mode:9s} {name:28s} {_axes(row['methods'][mode]['axes_100ms'], n)}   {ptxt}"
             )
     lines += ["", "Tables 3–4 analogue (materials, top→bottom NR): detection ms, axes in 100 ms"]
-    for name, row in scen.items():
-        if row["table"] != "3-4":
-            continue
+    for name, row in {k: r for k, r in scen.items() if r["table"] == "3-4"}.items():
         pa = PAPER["table3"].get(name)
         pax = PAPER["table4"].get(name, "")
         for mode in ("basic", "adaptive"):
             m = row["methods"][mode]
             ptxt = (
-                f"paper {1000 * pa:.0f} ms, " + " ".join("•" if c == "1" else "_" for c in pax)
+                f"paper {1000 * pa:.0f} ms, " + _paper_axes(pax)
                 if pa and mode == "adaptive"
                 else ""
             )
@@ -859,16 +839,8 @@ _METHOD_COLORS = {
 
 def _arrays(res: BatchResult, lo: int = 0, hi: int | None = None) -> dict[str, Any]:
     """The arrays ``vcs_edge.plot.figure`` reads, for samples lo..hi of a batch run."""
-    sl = slice(lo, hi)
-    return {
-        "t": res.t[sl],
-        "residue": res.residue[sl],
-        "s_coll": res.s_coll[sl],
-        "s_ident": res.s_ident[sl],
-        "motion": res.motion[sl],
-        "sensitivity": res.sensitivity[sl],
-        "collision": res.collision[sl],
-    }
+    names = ("t", "residue", "s_coll", "s_ident", "motion", "sensitivity", "collision")
+    return {name: getattr(res, name)[lo:hi] for name in names}
 
 
 def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -> list[Path]:
@@ -890,7 +862,7 @@ def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -
         joints=[1, 2, 3],
         title=f"Fig. 11 analogue: {name11} without the box, seed {free_seed}",
     )
-    out.append(_save(fig, img_dir / _image("bench-fig11-learning", plan)))
+    out.append(_save(fig, named(img_dir / "bench-fig11-learning.png", plan.arm)))
 
     # Fig. 14: joint 2 through the adaptation phase up to the collision and its trip
     name14 = "paper-top-bottom-eos" if "paper-top-bottom-eos" in plan.scenarios else plan.table1[0]
@@ -911,16 +883,11 @@ def make_plots(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bool) -
         marks={"first contact": float(data.first_contact_t or math.nan)},
         title=f"Fig. 14 analogue: {name14}, seed {seed}, joint 2",
     )
-    out.append(_save(fig, img_dir / _image("bench-fig14-adaptation", plan)))
+    out.append(_save(fig, named(img_dir / "bench-fig14-adaptation.png", plan.arm)))
 
     out.append(_plot_materials(report, plan, img_dir, cache))
     out.append(_plot_bars(report, plan, img_dir))
     return out
-
-
-def _image(stem: str, plan: Plan) -> str:
-    """PNG name: the ns12 figures keep their names, another arm's carry its name."""
-    return f"{stem}.png" if plan.arm == "ns12" else f"{stem}-{plan.arm}.png"
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -962,7 +929,7 @@ def _plot_materials(report: dict[str, Any], plan: Plan, img_dir: Path, cache: bo
     fig.suptitle(
         f"Fig. 15 analogue: current during the contact, top→bottom NR, seed {seed}", fontsize=10
     )
-    return _save(fig, img_dir / _image("bench-fig15-materials", plan))
+    return _save(fig, named(img_dir / "bench-fig15-materials.png", plan.arm))
 
 
 def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
@@ -1007,7 +974,7 @@ def _plot_bars(report: dict[str, Any], plan: Plan, img_dir: Path) -> Path:
         f"of {n} seed{'s' if n > 1 else ''}",
         fontsize=10,
     )
-    return _save(fig, img_dir / _image("bench-detection-times", plan))
+    return _save(fig, named(img_dir / "bench-detection-times.png", plan.arm))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1059,7 +1026,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.fixed_model:
         plan = replace(plan, vary_model=False)
     out_dir = Path(tempfile.mkdtemp(prefix="vcs-detection-")) if args.quick else None
-    results = RESULTS if plan.arm == "ns12" else RESULTS.with_name(f"detection-{plan.arm}.json")
+    results = named(RESULTS, plan.arm)
     json_path = args.json or (out_dir / results.name if out_dir else results)
     img_dir = args.img_dir or (out_dir if out_dir else IMG_DIR)
     cache = not args.no_cache
