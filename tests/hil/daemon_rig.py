@@ -784,8 +784,15 @@ class Observer:
             stop = self.protocol.decode_stop(f.message())
             return bool(stop.repeat == 0 and (after is None or stop.counter != after.counter))
 
-        frame = self.wait(first_copy, timeout, since=since, what="a stop frame")
-        assert frame is not None
+        frame = self.wait(first_copy, timeout, since=since, what="a stop frame", raise_=False)
+        if frame is None:  # what the daemon last reported says why (no trip, lost frames, ...)
+            status = self.statuses()[-1:]
+            counters = self.counters()[-1:]
+            raise AssertionError(
+                f"timed out after {timeout:.0f} s waiting for a stop frame; the daemon's last "
+                f"status {status[0][1] if status else None}, counters "
+                f"{counters[0][1] if counters else None}"
+            )
         return frame, self.protocol.decode_stop(frame.message())
 
     def last_status(self) -> Any:
