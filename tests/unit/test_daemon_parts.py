@@ -461,7 +461,6 @@ def test_machine_carries_out_every_action_of_every_transition(
         machine.armed = True
         if state is DaemonState.MUTED:
             daemon.mute.start(T0 - 1.0)
-        machine.last_step = None
         daemon.stops.last_reason = StopReason.FAULT_BUS
         events_before = _events(daemon)
         tr = transition(state, event, observe=observe)
