@@ -5,6 +5,7 @@ package's ``EventMerger`` (replay's rule)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -174,11 +175,21 @@ def fan_out(fn: Callable[..., Out], jobs: Sequence[Sequence[Any]], workers: int)
         return list(pool.map(fn, *zip(*jobs, strict=True)))
 
 
+def free_ports(count: int) -> list[int]:
+    """``count`` distinct free TCP ports on the loopback interface.
+
+    The sockets stay bound until every port is chosen: bound and closed one at a time, the
+    kernel may hand out one port twice (a CI run once gave Prometheus and the demo the same)."""
+    with contextlib.ExitStack() as stack:
+        socks = [stack.enter_context(socket.socket()) for _ in range(count)]
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [int(s.getsockname()[1]) for s in socks]
+
+
 def free_port() -> int:
     """A free TCP port on the loopback interface."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return free_ports(1)[0]
 
 
 def write_json(path: Path, data: Any, *, compact: bool = False) -> None:

@@ -27,7 +27,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from bench.common import ROOT, free_port, pyplot, save_figure
+from bench.common import ROOT, free_ports, pyplot, save_figure
 
 RULES = ROOT / "configs" / "monitoring" / "vcs-edge-rules.yml"
 ROBOT = "ns12"  # robot.name of the packaged config the demo runs
@@ -45,8 +45,7 @@ class PrometheusRig:
         self.dir = Path(workdir)
         self.hold_s = hold_s
         self.pace = pace
-        self.prom_port = free_port()
-        self.demo_port = free_port()
+        self.prom_port, self.demo_port = free_ports(2)
         self._procs: list[subprocess.Popen[bytes]] = []
         self.demo: subprocess.Popen[bytes] | None = None
 

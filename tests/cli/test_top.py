@@ -25,6 +25,7 @@ from typing import Any
 
 import pytest
 
+from bench.common import free_port
 from vcs_edge.cli import main
 from vcs_edge.metrics import catalogue as cat
 from vcs_edge.metrics.scrape import (
@@ -130,12 +131,6 @@ def _registry(
 
 def _text(reg: CollectorRegistry) -> str:
     return generate_latest(reg).decode()
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture
@@ -272,7 +267,7 @@ def test_scrape_of_a_served_registry(serve: Callable[[CollectorRegistry], str]) 
 
 def test_fetch_refused() -> None:
     with pytest.raises(ScrapeError, match=r"^connection refused$") as info:
-        fetch(f"http://127.0.0.1:{_free_port()}/metrics", timeout=1.0)
+        fetch(f"http://127.0.0.1:{free_port()}/metrics", timeout=1.0)
     assert not info.value.reachable
 
 
@@ -443,7 +438,7 @@ def test_config_of_another_robot_is_refused(
 
 
 def test_once_unreachable_exits_3_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
-    code = main(["top", "--url", f"127.0.0.1:{_free_port()}", "--once"])
+    code = main(["top", "--url", f"127.0.0.1:{free_port()}", "--once"])
     out, err = capsys.readouterr()
     assert code == 3
     assert err.strip() == "vcs-edge top: error: endpoint unreachable: connection refused"
@@ -488,7 +483,7 @@ def test_live_refreshes_survives_the_endpoint_going_and_exits_0_on_ctrl_c(
 
     def read(self: top.Reader) -> View:
         if len(views) == 2:
-            self.url = f"http://127.0.0.1:{_free_port()}/metrics"  # the daemon went away
+            self.url = f"http://127.0.0.1:{free_port()}/metrics"  # the daemon went away
         if len(views) == 4:
             raise KeyboardInterrupt
         views.append(real_read(self))
@@ -523,7 +518,7 @@ def test_top_in_tmux_against_the_demo() -> None:
             pytest.fail("tmux is missing (CI must install it)")
         pytest.skip("tmux is not installed")
     _need("mujoco")
-    port = _free_port()
+    port = free_port()
     with tempfile.TemporaryDirectory(prefix="vcs-top-") as tmp:  # short: a socket path
         sock, out = Path(tmp) / "tmux.sock", Path(tmp) / "demo"
         py = [sys.executable, "-m", "vcs_edge"]

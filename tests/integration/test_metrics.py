@@ -17,6 +17,7 @@ import can
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
+from bench.common import free_port
 from tests.integration.conftest import Rig, write_config
 from vcs_edge.config import MetricsConfig, load_config
 from vcs_edge.daemon import DaemonLoop, Notifier
@@ -162,14 +163,8 @@ def test_every_catalogue_metric_is_exported_after_a_run(mrig):
     assert names <= mc.series_names() | {"vcs_edge_build_info"}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_the_real_loop_serves_its_latencies_and_stops_serving_at_the_end(tmp_path):
-    port = _free_port()
+    port = free_port()
     config = load_config(write_config(tmp_path, timeout=1.0))
     config = replace(config, metrics=MetricsConfig(listen=("127.0.0.1", port), interval_s=0.05))
     loop = DaemonLoop(config, notifier=Notifier(""))
