@@ -24,6 +24,10 @@ from vcs_edge.sim.params import SMOOTH_RAMP, Profile
 _MAX_JOINT_SPEED = 6.0  # rad/s: any faster reference step is an IK branch change
 # Tool pointing down, tool x along base x: a half turn about x.
 TOOL_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+_YZX = [1, 2, 0]
+_ZXY = [2, 0, 1]
+"""Row orders of a column-wise cross product: (a × b)_i = a_(i+1)·b_(i+2) − a_(i+2)·b_(i+1)."""
+_EYE6 = np.eye(6)
 
 
 class TrajectoryError(VcsEdgeError):
@@ -189,17 +193,18 @@ class Kinematics:
         q = q0.astype(float).copy()
         for _ in range(200):
             pos, mat = self.tcp_pose(q)
-            err_r = 0.5 * (
-                np.cross(mat[:, 0], rot[:, 0])
-                + np.cross(mat[:, 1], rot[:, 1])
-                + np.cross(mat[:, 2], rot[:, 2])
-            )
+            # Σ_k mat[:, k] × rot[:, k] / 2, the three cross products at once: np.cross on
+            # 3-vectors costs ~20 µs of axis bookkeeping each, most of a simulator's start-up
+            # (the same products and sums in the same order: the result is bit for bit its).
+            cross = mat[_YZX] * rot[_ZXY] - mat[_ZXY] * rot[_YZX]
+            err_r = 0.5 * (cross[:, 0] + cross[:, 1] + cross[:, 2])
             err = np.concatenate([target - pos, err_r])
-            if float(np.max(np.abs(err))) < 1e-11:
+            worst = float(np.max(np.abs(err)))
+            if worst < 1e-11:
                 break
             jac = self.jacobian(q)
-            damping = 1e-6 if float(np.max(np.abs(err))) < 1e-3 else 1e-3
-            step = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
+            damping = 1e-6 if worst < 1e-3 else 1e-3
+            step = jac.T @ np.linalg.solve(jac @ jac.T + damping * _EYE6, err)
             q += np.clip(step, -0.2, 0.2)
         else:
             raise TrajectoryError(
