@@ -162,7 +162,6 @@ def percentile(values: Sequence[float], q: float) -> float:
     return ordered[rank - 1]
 
 
-
 # -- fan-out and files -----------------------------------------------------------------------
 
 

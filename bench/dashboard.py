@@ -86,6 +86,10 @@ class PrometheusRig:
                 self.dir / "prometheus.log",
             )
             self._wait(lambda: self._get("/-/ready") is not None, 30, "Prometheus ready")
+            # Its first scrape comes seconds after ready (target updates are throttled): the
+            # demo starts once scraping has (up = 0), so the series are seen at 0 before the
+            # stop and rate() counts it (a first sample of 1 is no increase).
+            self.wait_for('up{job="vcs-edge"}', 60)
             demo = [
                 sys.executable, "-m", "vcs_edge", "demo", "--no-plot", "--json",
                 "--metrics", f"127.0.0.1:{self.demo_port}", "--hold", str(self.hold_s),
