@@ -5,6 +5,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from vcs_edge.errors import ConfigError
 from vcs_edge.sim.arms import arm_spec
@@ -18,6 +21,7 @@ from vcs_edge.sim.trajectory import (
     LinearMove,
     Program,
     TrajectoryError,
+    orientation_error,
     profile,
     sample_program,
 )
@@ -28,6 +32,26 @@ def kin() -> Kinematics:
     arm = arm_spec("ns12")
     model = build_controller_model(mujoco, arm, arm.payload, ModelError.perfect())
     return Kinematics(mujoco, model, "tcp", arm.home)
+
+
+_MATRIX = arrays(np.float64, (3, 3), elements=st.floats(-1e3, 1e3, allow_subnormal=False))
+
+
+@given(_MATRIX, _MATRIX)
+def test_orientation_error_is_the_sum_of_np_cross_bit_for_bit(mat: np.ndarray, rot: np.ndarray):
+    expected = 0.5 * (
+        np.cross(mat[:, 0], rot[:, 0])
+        + np.cross(mat[:, 1], rot[:, 1])
+        + np.cross(mat[:, 2], rot[:, 2])
+    )
+    assert orientation_error(mat, rot).tobytes() == expected.tobytes()
+
+
+def test_orientation_error_vanishes_at_the_target_and_not_elsewhere() -> None:
+    assert not orientation_error(TOOL_DOWN, TOOL_DOWN).any()
+    quarter_z = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    # a quarter turn about z from the identity: the error points along z
+    np.testing.assert_allclose(orientation_error(np.eye(3), quarter_z), [0.0, 0.0, 1.0])
 
 
 @pytest.mark.parametrize("kind", list(Profile))

@@ -30,6 +30,17 @@ _ZXY = [2, 0, 1]
 _EYE6 = np.eye(6)
 
 
+def orientation_error(mat: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """The IK's rotation error of the frame ``mat`` from ``rot``: Σ_k mat[:, k] × rot[:, k] / 2.
+
+    The three cross products at once: ``np.cross`` on 3-vectors costs ~20 µs of axis
+    bookkeeping a call, which was most of a simulator's start-up. The same products, sums and
+    order as ``np.cross``, so the result is its, bit for bit."""
+    cross = mat[_YZX] * rot[_ZXY] - mat[_ZXY] * rot[_YZX]
+    error: np.ndarray = 0.5 * (cross[:, 0] + cross[:, 1] + cross[:, 2])
+    return error
+
+
 class TrajectoryError(VcsEdgeError):
     """A program cannot be executed by the arm (IK failure, joint limit, bad closure)."""
 
@@ -193,12 +204,7 @@ class Kinematics:
         q = q0.astype(float).copy()
         for _ in range(200):
             pos, mat = self.tcp_pose(q)
-            # Σ_k mat[:, k] × rot[:, k] / 2, the three cross products at once: np.cross on
-            # 3-vectors costs ~20 µs of axis bookkeeping each, most of a simulator's start-up
-            # (the same products and sums in the same order: the result is bit for bit its).
-            cross = mat[_YZX] * rot[_ZXY] - mat[_ZXY] * rot[_YZX]
-            err_r = 0.5 * (cross[:, 0] + cross[:, 1] + cross[:, 2])
-            err = np.concatenate([target - pos, err_r])
+            err = np.concatenate([target - pos, orientation_error(mat, rot)])
             worst = float(np.max(np.abs(err)))
             if worst < 1e-11:
                 break
