@@ -136,3 +136,31 @@ def test_a_trip_on_a_cycle_a_later_frame_contradicts_is_reported_as_suspect(make
     assert stop_reasons(rig)[0] is StopReason.COLLISION
     assert rig.daemon.counts["suspect_trips"] == 1
     assert "a foreign transmitter on the current-frame IDs?" in caplog.text
+
+
+def test_a_gap_shorter_than_the_input_timeout_restarts_the_detector_visibly(make_rig, caplog):
+    rig = make_rig(timeout=1.0)  # input timeout 1 s: longer than detector.max_gap_s (0.1 s)
+    warm(rig)
+    rig.idle(0.3)  # the frames stop for 0.3 s: no fault yet, but a gap for the detector
+    with caplog.at_level(logging.WARNING, logger="vcs_edge"):
+        rig.run(0.1)
+    daemon = rig.daemon
+    assert daemon.state is DaemonState.MONITORING
+    assert daemon.detector.counters.gaps == 1
+    assert daemon.counts["detector_restarts"] == 1
+    assert "detector restarted its chain and tests nothing for 0.5 s" in caplog.text
+    assert "detector_restarts=1" in daemon.status_line()
+    rig.run(0.45)  # the rest of the warm-up: then a contact stops the robot again
+    assert not rig.stops()
+    rig.collide()
+    assert rig.stops()
+
+
+def test_arming_and_an_input_loss_are_no_detector_restart(rig):
+    warm(rig)  # the arming edge starts the chain too, and is not counted
+    rig.idle(0.3)  # past the input timeout (0.05 s): a fault, and the next samples re-arm
+    rig.run(0.1)
+    assert rig.daemon.counts["fault_fault_input_loss"] == 1
+    assert rig.daemon.detector.counters.gaps == 0
+    assert rig.daemon.counts["detector_restarts"] == 0
+    assert "detector_restarts=0" in rig.daemon.status_line()

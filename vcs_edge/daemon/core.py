@@ -210,6 +210,8 @@ class Daemon:
             machine.last_decision = d
             if not d.warming_up:
                 self.reset_guard.tested(d)
+            else:
+                self.inputs.warming_up(now)
         if d is not None and d.any_collision:
             # Muted or observing: merge trips into events (no latch holds them back).
             opens = self._merger.feed(d)

@@ -9,7 +9,9 @@ few cycles after a polluted sample) may be a foreign transmitter's doing: the st
 is the safe side); it is counted once as ``suspect_trips``.
 
 The input timeout: no counted sample for ``supervision.input_timeout_s`` while armed and
-monitoring is a FAULT_INPUT_LOSS (the daemon asks :meth:`InputWatch.silence`).
+monitoring is a FAULT_INPUT_LOSS (the daemon asks :meth:`InputWatch.silence`). A shorter gap
+that still exceeds ``detector.max_gap_s`` restarts the detector's chain: counted as
+``detector_restarts`` and warned of, never silent.
 """
 
 from __future__ import annotations
@@ -87,6 +89,28 @@ class InputWatch:
                 "Armed signal genuine?",
                 moving,
             )
+
+    def warming_up(self, now: float) -> None:
+        """A sample in the detector's warm-up: if the detector restarted its chain on a gap in
+        the samples (not at an arming or a reset), count it and warn: it tests nothing for
+        ``warmup_s``. With ``input_timeout_s`` below ``detector.max_gap_s`` the silence is a
+        fault first."""
+        detector = self._pipeline.detector
+        gaps = detector.counters.gaps
+        if gaps == self._counts["detector_restarts"]:
+            return
+        self._counts["detector_restarts"] = gaps
+        params = detector.params
+        self._ratelog.log(
+            logging.WARNING,
+            "gap",
+            now,
+            "the armed robot's samples stopped for more than %g s (detector.max_gap_s): the "
+            "detector restarted its chain and tests nothing for %g s (warmup_s); %d so far",
+            params.max_gap_s,
+            params.warmup_s,
+            gaps,
+        )
 
     def collision_stop(self, now: float) -> None:
         self._collision_stop_at = now

@@ -62,6 +62,7 @@ def status_line(d: Daemon) -> str:
         f"incomplete={stats.incomplete + stats.missed} "
         f"time_anomalies={pipeline.timebase.total} "
         f"conflicts={pipeline.pairer.conflicts} suspect_trips={counts['suspect_trips']} "
+        f"detector_restarts={counts['detector_restarts']} "
         f"mute_left={d.mute.left:.0f}s "
         f"state_rejected={d.profiles.rejected} "
         f"errors={counts['error_frames']} faults={faults} "

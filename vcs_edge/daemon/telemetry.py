@@ -153,6 +153,7 @@ class Telemetry:
         one(mc.STOPS_SENT, counts["stops_sent"])
         one(mc.STOPS_FAILED, counts["stops_failed"])
         one(mc.SUSPECT_STOPS, counts["suspect_trips"])
+        one(mc.DETECTOR_RESTARTS, counts["detector_restarts"])
         # Every label value from the start (at 0): a rate() sees a series' first increase.
         v[mc.FAULTS.name] = [((kind,), float(counts[key])) for kind, key in _FAULTS]
         v[mc.EVENTS.name] = [((kind,), float(counts["event_" + kind])) for kind in _EVENTS]

@@ -67,6 +67,11 @@ COLLISIONS = _m(
 STOPS_SENT = _m("stops_sent", C, "stop frames that reached the bus (a stop's first copy)")
 STOPS_FAILED = _m("stops_failed", C, "stops whose first copy could not be sent (retried)")
 SUSPECT_STOPS = _m("suspect_stops", C, "collision stops within 0.1 s of a conflicting frame")
+DETECTOR_RESTARTS = _m(
+    "detector_restarts",
+    C,
+    "detector chain restarts on a gap in an armed robot's samples (then warmup_s untested)",
+)
 FAULTS = _m("faults", C, "faults by kind (input_loss, bus, internal, foreign_tx)", "kind")
 EVENTS = _m(
     "events", C, "event records by kind (collision, muted-collision, would-stop, fault-*)", "kind"
